@@ -1,0 +1,35 @@
+# sma-lab: every target sets up .venv itself (once; later runs only check it is current).
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+PORT   ?= 8888
+JOBS   ?= 2
+
+.PHONY: lab test reproduce bench student site clean-venv setup
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	@touch $(STAMP)
+
+lab: $(STAMP)
+	$(BIN)/jupyter lab --ip=127.0.0.1 --port=$(PORT) \
+	  --ServerApp.root_dir=. notebooks/00_start_here.ipynb
+
+test: $(STAMP)
+	$(BIN)/ruff check sma_lab tests benchmarks
+	$(BIN)/python -m pytest -n $(JOBS) --nbmake tests notebooks
+
+reproduce: $(STAMP)
+	$(BIN)/sma-lab reproduce --out results
+
+bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[dev,bench]"
+	$(BIN)/python -m benchmarks.run --out benchmarks/results
+
+clean-venv:
+	rm -rf $(VENV)

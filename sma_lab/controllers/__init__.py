@@ -1,0 +1,1 @@
+"""Controllers: MPC (CasADi), PID, inverse-model feedforward."""

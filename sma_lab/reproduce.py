@@ -1,0 +1,80 @@
+"""`sma-lab reproduce`: regenerate the paper's tables and figures into a folder.
+
+Each section is a function (out_dir, quick) -> dict that writes its own figures and returns the
+JSON-ready numbers; results.json collects them under their contract keys.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .params import PAPER, atomic_write_text
+
+
+def model_section(out: Path, quick: bool) -> dict:
+    """y0 at T0 = 20 degC with PAPER, and the SGPI vs GPI over a 20 -> 110 -> 20 degC loop."""
+    from .hysteresis import GPI, SGPI, triangle_loop
+
+    sgpi = SGPI(PAPER.hysteresis, PAPER.n_ops, PAPER.eps)
+    gpi = GPI(PAPER.hysteresis, PAPER.n_ops)
+    T = triangle_loop(20.0, 110.0)
+    ys, yg = sgpi.simulate(T), gpi.simulate(T)
+    _operator_figure(out / "model_operators.png")
+    return {
+        "y0": float(sgpi.output(sgpi.initial_state(PAPER.T0))),
+        "y_min": float(ys.min()),
+        "y_max": float(ys.max()),
+        "sgpi_gpi_max_abs_diff": float(np.max(np.abs(ys - yg))),
+        "loop": {"T_low": 20.0, "T_high": 110.0, "samples": int(T.size), "eps": PAPER.eps},
+    }
+
+
+def _operator_figure(path: Path) -> None:
+    """Figure 4 style: one play operator, exact vs smoothed, for a few eps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .hysteresis import play_step
+    from .plotting import savefig
+
+    v = np.concatenate([np.linspace(-1, 1, 400), np.linspace(1, -1, 400)])
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for eps, style in [(None, "k-"), (0.05, "--"), (0.2, ":")]:
+        w, ws = 0.0, []
+        for vk in v:
+            w = play_step(vk, vk, 0.3, w, eps)
+            ws.append(w)
+        ax.plot(v, ws, style, label="play (max/min)" if eps is None else f"smoothed, eps={eps}")
+    ax.set(xlabel="envelope input v", ylabel="operator state w", title="Play operator, r = 0.3")
+    ax.legend()
+    savefig(fig, path)
+    plt.close(fig)
+
+
+SECTIONS = {
+    "model": model_section,
+}
+
+
+def reproduce(out, quick: bool = False, sections=None) -> dict:
+    """Run the sections (default all) and write out/results.json; returns the results."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = {"sma_lab_version": __version__, "quick": bool(quick)}
+    timings = {}
+    for name, fn in SECTIONS.items():
+        if sections is not None and name not in sections:
+            continue
+        t0 = time.perf_counter()
+        results[name] = fn(out, quick)
+        timings[name] = round(time.perf_counter() - t0, 3)
+    results["timings_s"] = timings
+    atomic_write_text(out / "results.json", json.dumps(results, indent=2) + "\n", overwrite=True)
+    return results
