@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab --ip=127.0.0.1 --port=$(PORT) \
-	  --ServerApp.root_dir=. notebooks/00_start_here.ipynb
+	  --ServerApp.root_dir=. $(LAB_ARGS) notebooks/00_start_here.ipynb
 
 test: $(STAMP)
 	$(BIN)/ruff check sma_lab tests benchmarks
@@ -30,6 +30,12 @@ reproduce: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[dev,bench]"
 	$(BIN)/python -m benchmarks.run --out benchmarks/results
+
+student: $(STAMP)
+	$(BIN)/sma-lab student --src notebooks --out student
+
+site: $(STAMP)
+	$(BIN)/sma-lab site --src notebooks --out site
 
 clean-venv:
 	rm -rf $(VENV)

@@ -1,4 +1,4 @@
-"""The `sma-lab` command: reproduce | fit | rig-data.
+"""The `sma-lab` command: reproduce | fit | rig-data | student | site.
 
 Exit status 0 on success, 2 on bad input with a one-line message naming the problem.
 """
@@ -17,7 +17,24 @@ def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
     res = reproduce(args.out, quick=args.quick, sections=args.section)
-    print(f"wrote {args.out}/results.json ({', '.join(k for k in res if k not in ('quick', 'sma_lab_version', 'timings_s'))})")
+    sections = [k for k in res if k not in ("quick", "sma_lab_version", "timings_s")]
+    print(f"wrote {args.out}/results.json ({', '.join(sections)})")
+    return 0
+
+
+def _cmd_student(args) -> int:
+    from .course import make_student
+
+    written = make_student(args.src, args.out)
+    print(f"wrote {len(written)} student notebooks into {args.out}")
+    return 0
+
+
+def _cmd_site(args) -> int:
+    from .course import build_site
+
+    pages = build_site(args.src, args.out, names=args.notebook)
+    print(f"built {len(pages)} pages ({sum(pages.values())} figures) into {args.out}/index.html")
     return 0
 
 
@@ -34,6 +51,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quick", action="store_true", help="small budgets for a smoke run")
     r.add_argument("--section", action="append", help="run only this section (repeatable)")
     r.set_defaults(func=_cmd_reproduce)
+
+    st = sub.add_parser("student", help="write student copies of the notebooks (solutions stubbed)")
+    st.add_argument("--src", default="notebooks", help="instructor notebooks (default: notebooks)")
+    st.add_argument("--out", default="student", help="output folder (default: student)")
+    st.set_defaults(func=_cmd_student)
+
+    si = sub.add_parser("site", help="execute the notebooks and build the static course site")
+    si.add_argument("--src", default="notebooks")
+    si.add_argument("--out", default="site")
+    si.add_argument("--notebook", action="append", help="build only this notebook (repeatable)")
+    si.set_defaults(func=_cmd_site)
 
     # (anchor: rig-data parser)
     # (anchor: fit parser)

@@ -16,7 +16,9 @@ def _pair(y_measured, y_model):
     y0 = np.asarray(y_measured, dtype=float)
     y = np.asarray(y_model, dtype=float)
     if y0.shape != y.shape or y0.ndim != 1 or y0.size == 0:
-        raise ValueError(f"measured and model outputs must be equal-length 1-D arrays, got {y0.shape} and {y.shape}")
+        raise ValueError(
+            f"measured and model outputs must be equal-length 1-D arrays, got {y0.shape} and {y.shape}"
+        )
     if not (np.all(np.isfinite(y0)) and np.all(np.isfinite(y))):
         raise ValueError("outputs contain NaN or inf")
     return y0, y
@@ -47,3 +49,76 @@ def fit_metrics(y_measured, y_model) -> dict:
     """{"rmse", "aae", "mrde_pct"} of a fit."""
     return {"rmse": rmse(y_measured, y_model), "aae": aae(y_measured, y_model),
             "mrde_pct": mrde_pct(y_measured, y_model)}
+
+
+# --- step metrics (Table 5) ---------------------------------------------------------------------
+# A reference step from level a to level b [N/m], judged on the output y over the step's window
+# (from the step instant to the next step):
+#
+#   overshoot %    peak beyond b, in the direction of the step, in % of |b - a| (0 if none)
+#   settling time  time from the step until y enters the band |y - b| <= band |b - a| for good
+#   RMSE           sqrt(mean((y - b)^2)) over the whole window (transient included)
+#   steady error   mean |y - b| after settling
+#
+# The paper does not define its band or window (NOTES.md section 7); the band is a parameter,
+# 5 % of the step height by default. A step that never stays in the band reports the window
+# length as its settling time, settled=False, and its steady error over the window's last quarter.
+DEFAULT_BAND = 0.05
+
+
+def step_metrics(t, y, y_from: float, y_to: float, band: float = DEFAULT_BAND) -> dict:
+    """Metrics of one reference step: t [s] and y over the step's window (t[0] = the step).
+
+    Returns {"from", "to", "overshoot_pct", "settling_s", "rmse", "steady_error", "settled"}.
+    band: half-width of the settling band as a fraction of |y_to - y_from| (default 0.05).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if t.ndim != 1 or t.shape != y.shape or t.size < 2:
+        raise ValueError(f"t and y must be equal-length 1-D arrays of >= 2 samples, got {t.shape}, {y.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
+        raise ValueError("t or y contains NaN or inf")
+    height = float(y_to) - float(y_from)
+    if not np.isfinite(height) or height == 0:
+        raise ValueError(f"a step needs y_from != y_to (finite), got {y_from!r} -> {y_to!r}")
+    if not (np.isfinite(band) and 0 < band < 1):
+        raise ValueError(f"band must be a fraction in (0, 1), got {band!r}")
+    e = y - y_to
+    beyond = e * np.sign(height)  # > 0: past the target in the step's direction
+    overshoot = max(0.0, float(beyond.max())) / abs(height) * 100.0
+    outside = np.abs(e) > band * abs(height)
+    settled = not bool(outside[-1])
+    if settled:
+        idx = int(np.nonzero(outside)[0][-1]) + 1 if outside.any() else 0
+        settling = float(t[idx] - t[0])
+        steady = float(np.mean(np.abs(e[idx:])))
+    else:
+        settling = float(t[-1] - t[0])
+        steady = float(np.mean(np.abs(e[-max(1, t.size // 4):])))
+    return {"from": float(y_from), "to": float(y_to), "overshoot_pct": overshoot, "settling_s": settling,
+            "rmse": float(np.sqrt(np.mean(e**2))), "steady_error": steady, "settled": settled}
+
+
+def steps_summary(t, y, y_ref, band: float = DEFAULT_BAND) -> dict:
+    """Step metrics for every change of the reference y_ref, and their average.
+
+    t [s], y, y_ref: equal-length 1-D arrays; each window runs from one change of y_ref to the
+    next (or the end). Returns {"steps": [step_metrics...], "average": {overshoot_pct,
+    settling_s, rmse, steady_error}}.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    y_ref = np.asarray(y_ref, dtype=float)
+    if not (t.shape == y.shape == y_ref.shape) or t.ndim != 1:
+        raise ValueError(f"t, y and y_ref must be equal-length 1-D arrays, "
+                         f"got {t.shape}, {y.shape}, {y_ref.shape}")
+    if not np.all(np.isfinite(y_ref)):
+        raise ValueError("y_ref contains NaN or inf")
+    starts = np.nonzero(np.diff(y_ref))[0] + 1
+    if starts.size == 0:
+        raise ValueError("y_ref never changes: there is no step to judge")
+    ends = np.r_[starts[1:], t.size]
+    steps = [step_metrics(t[a:b], y[a:b], y_ref[a - 1], y_ref[a], band)
+             for a, b in zip(starts, ends, strict=True)]
+    keys = ("overshoot_pct", "settling_s", "rmse", "steady_error")
+    return {"steps": steps, "average": {k: float(np.mean([s[k] for s in steps])) for k in keys}}

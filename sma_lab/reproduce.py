@@ -65,6 +65,10 @@ SECTIONS = {
 
 def reproduce(out, quick: bool = False, sections=None) -> dict:
     """Run the sections (default all) and write out/results.json; returns the results."""
+    if sections is not None:
+        unknown = sorted(set(sections) - set(SECTIONS))
+        if unknown:
+            raise ValueError(f"unknown section(s) {', '.join(unknown)}; choose from {', '.join(SECTIONS)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results = {"sma_lab_version": __version__, "quick": bool(quick)}

@@ -10,8 +10,9 @@ shared wiring.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 
 @dataclass
@@ -64,8 +65,8 @@ class Panel:
             plt.show()
             plt.close(self.fig)
 
-    def show(self, figsize=(9, 4)):
-        """Display the controls above the figure (in a notebook); returns the widget box."""
+    def show(self, figsize=(9, 4)) -> None:
+        """Display the controls above the figure (in a notebook)."""
         import ipywidgets as w
         from IPython.display import display
 
@@ -74,4 +75,3 @@ class Panel:
         self._render()
         box = w.VBox([w.HBox(list(self.controls.values())), self._out])
         display(box)
-        return box

@@ -1,0 +1,80 @@
+"""A real browser drives the course: JupyterLab on loopback, headless Chromium via Playwright.
+
+Opens a notebook, runs all cells, moves a slider and checks the figure changed; saves a
+screenshot under test-output/browser/ (git-ignored). Skipped with a reason on a machine without
+Chromium outside CI; under CI (CI=true) a missing browser is a failure.
+"""
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+from browser_support import (
+    CHROMIUM_ARGS,
+    cell_errors,
+    find_chromium,
+    image_sources,
+    jupyter_lab,
+    move_slider,
+    run_all_cells,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+SHOTS = ROOT / "test-output" / "browser"
+IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+
+CASES = [
+    ("02_gpi_vs_sgpi", r"eps|ε"),
+    ("06_mpc_vs_pid", r"N_?p|Np|horizon"),
+]
+
+
+def _browser_or_skip():
+    chromium = find_chromium()
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        chromium = None
+    if chromium is None:
+        if IN_CI:
+            pytest.fail("CI=true but Chromium or Playwright is missing (.ci/run installs Debian's chromium)")
+        pytest.skip("no Chromium (Debian package 'chromium') or Playwright here: browser test skipped")
+    return chromium
+
+
+@pytest.mark.browser
+@pytest.mark.parametrize("name,slider", CASES, ids=[c[0] for c in CASES])
+def test_notebook_widget_changes_figure_in_a_real_browser(name, slider, tmp_path):
+    chromium = _browser_or_skip()
+    from playwright.sync_api import sync_playwright
+
+    nb = ROOT / "notebooks" / f"{name}.ipynb"
+    assert nb.exists(), f"{nb} is missing"
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    # the server works on a copy: JupyterLab autosaves, and the stored notebooks stay clean
+    shutil.copytree(ROOT / "notebooks", tmp_path / "notebooks")
+    with jupyter_lab(tmp_path) as (base, token), sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.goto(f"{base}/lab/tree/notebooks/{name}.ipynb?token={token}")
+            run_all_cells(page)
+            assert not cell_errors(page), f"cells raised errors: {cell_errors(page)[:3]}"
+            before = image_sources(page)
+            assert before, "no figure was rendered"
+            move_slider(page, slider)
+            page.wait_for_function(
+                "(before) => { const now = [...document.querySelectorAll('.jp-OutputArea-output img')]"
+                ".map(e => e.src); return now.length > 0 && now.some(s => !before.includes(s)); }",
+                arg=before, timeout=60_000)
+            page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=False)
+            assert image_sources(page) != before
+        except Exception:
+            try:
+                page.screenshot(path=str(SHOTS / f"{name}-failure.png"))
+            except Exception:
+                pass
+            raise
+        finally:
+            browser.close()

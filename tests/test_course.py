@@ -1,0 +1,111 @@
+"""Teaching kit: exercises, student copies (solutions gone, self-checks failing) and the site."""
+
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+from sma_lab.course import (
+    STUDENT_MARK,
+    build_site,
+    exercise_section,
+    exercises,
+    has_solution_code,
+    make_student,
+    student_copy,
+)
+
+NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+ALL = sorted(NOTEBOOKS.glob("*.ipynb"))
+
+
+def _toy():
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [
+        nbformat.v4.new_markdown_cell("# Toy\n## What you will learn\n- squares"),
+        nbformat.v4.new_code_cell("import math\n%matplotlib inline\nimport matplotlib.pyplot as plt"),
+        nbformat.v4.new_code_cell("plt.plot([1, 2, 3]); plt.show()"),
+        nbformat.v4.new_markdown_cell("## Exercises\n1. square 3"),
+        nbformat.v4.new_code_cell("def sq(x):\n    # BEGIN SOLUTION\n    return x * x\n    # END SOLUTION\n"),
+        nbformat.v4.new_code_cell("# SELF-CHECK\nassert sq(3) == 9"),
+    ]
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    return nb
+
+
+def _run(nb, cwd):
+    nb = nbformat.from_dict(nb)
+    NotebookClient(nb, timeout=300, kernel_name="python3", allow_errors=True,
+                   resources={"metadata": {"path": str(cwd)}}).execute()
+    return nb
+
+
+def _errors(cell):
+    return [o for o in cell.get("outputs", []) if o.get("output_type") == "error"]
+
+
+def test_student_copy_replaces_the_solution_and_keeps_the_rest():
+    nb = _toy()
+    st = student_copy(nb)
+    src = st.cells[4].source
+    assert "return x * x" not in src and 'raise NotImplementedError("Exercise 1")' in src
+    assert src.startswith("def sq(x):\n    raise")
+    assert not has_solution_code(st) and has_solution_code(nb)
+    assert st.metadata[STUDENT_MARK] is True
+    assert [e.check_cell for e in exercises(nb)] == [5]
+
+
+def test_unbalanced_markers_are_reported():
+    nb = _toy()
+    nb.cells[4].source = "# BEGIN SOLUTION\nx = 1\n"
+    with pytest.raises(ValueError, match="END SOLUTION"):
+        exercises(nb)
+
+
+def test_self_checks_pass_for_instructor_and_fail_for_student(tmp_path):
+    ran = _run(exercise_section(_toy()), tmp_path)
+    assert not _errors(ran.cells[-1])
+    ran = _run(exercise_section(student_copy(_toy())), tmp_path)
+    assert _errors(ran.cells[-1])
+
+
+def test_make_student_never_replaces_a_file_it_did_not_write(tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    nbformat.write(_toy(), src / "toy.ipynb")
+    out = tmp_path / "student"
+    make_student(src, out)
+    make_student(src, out)  # its own copies may be refreshed
+    nbformat.write(_toy(), out / "toy.ipynb")  # an instructor's file lands there
+    with pytest.raises(FileExistsError, match="not a student copy"):
+        make_student(src, out)
+
+
+def test_site_pages_have_their_figures_and_a_toc(tmp_path):
+    src = tmp_path / "src"
+    src.mkdir()
+    nbformat.write(_toy(), src / "toy.ipynb")
+    pages = build_site(src, tmp_path / "site")
+    assert pages == {"toy.html": 1}
+    index = (tmp_path / "site" / "index.html").read_text()
+    assert 'href="toy.html"' in index and "Toy" in index
+
+
+@pytest.mark.parametrize("path", ALL, ids=[p.stem for p in ALL])
+def test_notebook_exercises_both_ways(path, tmp_path):
+    nb = nbformat.read(path, as_version=4)
+    ex = exercises(nb)
+    assert 2 <= len(ex) <= 4, f"{path.name}: expected 2-4 exercises, found {len(ex)}"
+    assert all(e.check_cell is not None for e in ex), f"{path.name}: an exercise lacks its SELF-CHECK cell"
+    part = exercise_section(nb)
+    checks = [i for i, c in enumerate(part.cells)
+              if c.cell_type == "code" and c.source.lstrip().startswith("# SELF-CHECK")]
+    ran = _run(part, NOTEBOOKS)
+    failing = [i for i in checks if _errors(ran.cells[i])]
+    assert not failing, f"{path.name}: self-checks fail on the instructor notebook: {failing}"
+    st = student_copy(nb)
+    assert not has_solution_code(st)
+    ran = _run(exercise_section(st), NOTEBOOKS)
+    passing = [i for i in checks if not _errors(ran.cells[i])]
+    assert not passing, f"{path.name}: self-checks pass on an untouched student copy: {passing}"

@@ -1,0 +1,43 @@
+"""`sma-lab reproduce`: the model section and the command's exit statuses."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sma_lab.cli import main
+
+
+def test_model_section_numbers_and_figure(tmp_path):
+    assert main(["reproduce", "--out", str(tmp_path), "--quick", "--section", "model"]) == 0
+    res = json.loads((tmp_path / "results.json").read_text())
+    m = res["model"]
+    assert res["quick"] is True
+    assert m["y0"] == pytest.approx(80.617, abs=0.005)
+    assert m["y_min"] == pytest.approx(80.6, abs=0.05)
+    assert m["y_max"] == pytest.approx(153.3, abs=0.1)
+    assert 0 < m["sgpi_gpi_max_abs_diff"] < 2.0
+    png = tmp_path / "model_operators.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_unknown_command_and_missing_out_exit_2():
+    for argv in (["frobnicate"], ["reproduce"]):
+        r = subprocess.run([sys.executable, "-m", "sma_lab.cli", *argv], capture_output=True, text=True)
+        assert r.returncode == 2
+        assert "usage" in r.stderr
+
+
+def test_console_script_is_installed():
+    import shutil
+
+    exe = shutil.which("sma-lab") or str(__import__("pathlib").Path(sys.executable).parent / "sma-lab")
+    r = subprocess.run([exe, "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "reproduce" in r.stdout
+
+
+def test_unknown_section_exits_2_and_writes_nothing(tmp_path, capsys):
+    assert main(["reproduce", "--out", str(tmp_path / "r"), "--section", "nonsense"]) == 2
+    assert "nonsense" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
