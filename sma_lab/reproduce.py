@@ -1,5 +1,7 @@
 """`sma-lab reproduce`: regenerate the paper's tables and figures into a folder.
 
+Writes results.json (the contract keys) and report.html (every table beside the paper's).
+
 Each section is a function (out_dir, quick) -> dict that writes its own figures and returns the
 JSON-ready numbers; results.json collects them under their contract keys.
 """
@@ -14,6 +16,7 @@ import numpy as np
 
 from . import __version__
 from .params import PAPER, atomic_write_text
+from .report import write_report
 
 
 def model_section(out: Path, quick: bool) -> dict:
@@ -81,4 +84,5 @@ def reproduce(out, quick: bool = False, sections=None) -> dict:
         timings[name] = round(time.perf_counter() - t0, 3)
     results["timings_s"] = timings
     atomic_write_text(out / "results.json", json.dumps(results, indent=2) + "\n", overwrite=True)
+    write_report(results, out)
     return results
