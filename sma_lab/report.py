@@ -23,7 +23,7 @@ REASONS = {
 }
 
 
-def _fmt(v, digits=4):
+def _fmt(v, digits=5):
     if v is None:
         return "-"
     if isinstance(v, (int, float)):

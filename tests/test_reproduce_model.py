@@ -46,8 +46,7 @@ def test_unknown_section_exits_2_and_writes_nothing(tmp_path, capsys):
 def test_report_puts_the_paper_beside_the_kit(tmp_path):
     assert main(["reproduce", "--out", str(tmp_path), "--quick", "--section", "model"]) == 0
     page = (tmp_path / "report.html").read_text()
-    assert "80.62" in page and "80.617" not in page.split("y0")[0]  # kit value rendered in the table
-    assert "80.619" in page  # the paper's printed value beside it
+    assert "<td>80.619</td><td>80.617</td>" in page  # the paper's printed value beside the kit's
     assert "the formulas" in page  # with its one-line reason
     assert "<img src='model_operators.png'" in page
     assert "Section 'ekf' was not part of this run" in page
