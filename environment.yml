@@ -18,8 +18,11 @@ dependencies:
   - nbformat>=5.9
   - nbclient>=0.10
   - ruff>=0.5
+  - pytest-xdist>=3.5
+  - nbconvert>=7.16
   - pip
   - pip:
       - filterpy>=1.4.5
       - nbmake>=1.5
+      - playwright>=1.45
       - -e .
