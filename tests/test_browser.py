@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from browser_support import (
     CHROMIUM_ARGS,
+    WAIT_IDLE_JS,
     cell_errors,
     find_chromium,
     image_sources,
@@ -68,6 +69,8 @@ def test_notebook_widget_changes_figure_in_a_real_browser(name, slider, tmp_path
                 "(before) => { const now = [...document.querySelectorAll('.jp-OutputArea-output img')]"
                 ".map(e => e.src); return now.length > 0 && now.some(s => !before.includes(s)); }",
                 arg=before, timeout=60_000)
+            page.wait_for_timeout(1000)  # let the last key press's redraw finish
+            page.wait_for_function(WAIT_IDLE_JS, timeout=60_000)
             page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=False)
             assert image_sources(page) != before
         except Exception:
