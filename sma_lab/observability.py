@@ -1,0 +1,203 @@
+"""When can the hidden operator states be estimated? Observability along a trajectory.
+
+Two views, both of the linearisation of the 12-state model (sma_lab.model) along a trajectory
+x_k = [T_k, w_k]:
+
+- the paper's Appendix A, operators only, temperature treated as a known input: Phi_k =
+  diag(lambda_k) (lambda_i = d w_i(k+1)/d w_i(k), the "stiffness retention rate"), H_w = p and
+
+      O_w(k) = [p; p Phi_k; p Phi_{k+1} Phi_k; ...]    (n rows for an n-step window)
+
+  Row m, column i is p_i * prod_{j<m} lambda_{i,k+j}: operator i is told apart from operator j
+  only if their lambda sequences differ inside the window;
+- the full system, measurement z = H x (T and y), Jacobians F_k of sma_lab.model:
+
+      O(k) = [H; H F_k; H F_{k+1} F_k; ...]            (2 rows per step)
+
+For either, the singular values over time give the numerical rank (singular values above
+rtol times the largest) and the condition number. A rank drop means the outputs over the window
+cannot separate some directions of the state at the window's start. Whether that hurts the
+filter depends on whether those directions survive: ``forgotten`` measures how much of the
+unobservable subspace is still present at the window's end (|Phi(k+N, k) V_null|, ~0 when the
+operators are saturated and the lost directions are wiped out, ~1 when they are elastic and the
+error persists). An empirical Gramian (finite perturbations of the nonlinear model) is the check
+that does not linearise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import StateSpaceModel
+
+
+# --- trajectories ----------------------------------------------------------------------------------
+def trajectory(model: StateSpaceModel, u, x0=None) -> np.ndarray:
+    """Noise-free states x[k] (N, nx) for inputs u[k] (N,) [A^2]; x[k+1] = f(x[k]) + B u[k].
+
+    x0 defaults to model.initial_state() (T0 = 20 degC, virgin operators)."""
+    u = np.asarray(u, dtype=float)
+    if u.ndim != 1 or u.size < 1 or not np.all(np.isfinite(u)):
+        raise ValueError(f"u must be a non-empty 1-D array of finite inputs, got shape {u.shape}")
+    x = np.empty((u.size, model.nx))
+    x[0] = model.initial_state() if x0 is None else model._x(x0)
+    for k in range(u.size - 1):
+        x[k + 1] = model.step(x[k], u[k])
+    return x
+
+
+def hold_input(model: StateSpaceModel, T) -> float:
+    """The constant input u = I^2 [A^2] that holds the temperature at T [degC] (thermal steady
+    state); negative when T is below ambient (not reachable by heating)."""
+    th = model.thermal
+    return ((1.0 - th.a_c) * float(T) - th.c_c) / th.b_c
+
+
+def sine_input(N: int, Ts: float, mean: float, amplitude: float, period: float) -> np.ndarray:
+    """u = mean + amplitude sin(2 pi t / period), clipped to [0, 1] A^2 (a 1 A supply)."""
+    if not (np.isfinite(period) and period > 0):
+        raise ValueError(f"period must be a finite number > 0 s, got {period!r}")
+    if N < 1:
+        raise ValueError(f"N must be >= 1, got {N!r}")
+    t = np.arange(N) * Ts
+    return np.clip(mean + amplitude * np.sin(2 * np.pi * t / period), 0.0, 1.0)
+
+
+def jacobians(model: StateSpaceModel, x) -> np.ndarray:
+    """F_k = df/dx at every state of a trajectory, shape (N, nx, nx)."""
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 2 or x.shape[1] != model.nx:
+        raise ValueError(f"trajectory x must have shape (N, {model.nx}), got {x.shape}")
+    return np.stack([model.jacobian(xk) for xk in x])
+
+
+def retention_rates(F) -> np.ndarray:
+    """lambda_{i,k} = F_k[i, i] for the operators, shape (N, n): 0 saturated, 1 elastic."""
+    F = np.asarray(F)
+    return np.diagonal(F, axis1=1, axis2=2)[:, 1:].copy()
+
+
+# --- observability matrices ------------------------------------------------------------------------
+def operator_observability_matrix(lam, p) -> np.ndarray:
+    """Appendix A's O_w for a window: lam (M-1 or more, n) retention rates lambda_{k..}, p (n,).
+
+    Returns the (M, n) matrix with rows p * prod_{j<m} lam[j], m = 0..M-1, where M = len(lam)+1
+    (pass n-1 rows of lam for the paper's n-step window)."""
+    lam = np.asarray(lam, dtype=float)
+    p = np.asarray(p, dtype=float)
+    if lam.ndim != 2 or lam.shape[1] != p.size:
+        raise ValueError(f"lam must have shape (M, {p.size}), got {lam.shape}")
+    prods = np.vstack([np.ones(p.size), np.cumprod(lam, axis=0)])
+    return prods * p
+
+
+def observability_matrix(F_window, H) -> np.ndarray:
+    """O = [H; H F_0; H F_1 F_0; ...] for Jacobians F_window (M-1, nx, nx): shape (M ny, nx)."""
+    H = np.asarray(H, dtype=float)
+    blocks = [H]
+    Phi = np.eye(H.shape[1])
+    for F in F_window:
+        Phi = F @ Phi
+        blocks.append(H @ Phi)
+    return np.vstack(blocks)
+
+
+@dataclass(frozen=True, eq=False)
+class ObservabilityProfile:
+    """Observability along a trajectory, one row per window start k (K windows).
+
+    sv: singular values (K, n_states), largest first; rank: numerical rank (K,) with the
+    relative tolerance rtol; cond: sigma_max / sigma_min (K,), inf when sigma_min = 0;
+    forgotten: |Phi(k+window, k) V_null|_2 (K,), how much of the unobservable subspace
+    survives the window (0 when rank is full); window: steps per window."""
+
+    k: np.ndarray
+    sv: np.ndarray
+    rank: np.ndarray
+    cond: np.ndarray
+    forgotten: np.ndarray
+    window: int
+    rtol: float
+
+
+def _profile(mats, Phis, window, rtol, starts) -> ObservabilityProfile:
+    if not (np.isfinite(rtol) and 0 < rtol < 1):
+        raise ValueError(f"rtol must lie in (0, 1), got {rtol!r}")
+    sv, rank, cond, forg = [], [], [], []
+    for O, Phi in zip(mats, Phis, strict=True):
+        _, s, Vt = np.linalg.svd(O)
+        nstate = O.shape[1]
+        s = np.concatenate([s, np.zeros(nstate - s.size)])  # fewer rows than states
+        r = int(np.sum(s > rtol * s[0])) if s[0] > 0 else 0
+        sv.append(s)
+        rank.append(r)
+        cond.append(s[0] / s[-1] if s[-1] > 0 else np.inf)
+        null = Vt[r:].T  # full_matrices SVD: Vt is (nstate, nstate)
+        forg.append(float(np.linalg.norm(Phi @ null, 2)) if null.shape[1] else 0.0)
+    return ObservabilityProfile(k=np.asarray(starts), sv=np.array(sv), rank=np.array(rank),
+                                cond=np.array(cond), forgotten=np.array(forg), window=window,
+                                rtol=rtol)
+
+
+def _check_window(window, N):
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+        raise ValueError(f"window must be an integer >= 1 (steps), got {window!r}")
+    if window > N:
+        raise ValueError(f"window ({window} steps) is longer than the trajectory ({N} samples)")
+
+
+def operator_observability(model: StateSpaceModel, x, window: int | None = None, rtol: float = 1e-6,
+                           stride: int = 1) -> ObservabilityProfile:
+    """Appendix A along a trajectory x (N, nx): O_w over windows of ``window`` rows (default n,
+    the paper's n-step window), starting every ``stride`` samples."""
+    F = jacobians(model, x)
+    lam = retention_rates(F)
+    window = model.n_ops if window is None else window
+    _check_window(window, len(x))
+    starts = range(0, len(x) - window + 1, stride)
+    mats = [operator_observability_matrix(lam[k:k + window - 1], model.p) for k in starts]
+    Phis = [np.diag(np.prod(lam[k:k + window - 1], axis=0)) for k in starts]
+    return _profile(mats, Phis, window, rtol, list(starts))
+
+
+def state_observability(model: StateSpaceModel, x, window: int = 12, rtol: float = 1e-6,
+                        stride: int = 1) -> ObservabilityProfile:
+    """The full 12-state system along x (N, nx), measurement H (T and y), windows of ``window``
+    measurement times."""
+    F = jacobians(model, x)
+    _check_window(window, len(x))
+    starts = list(range(0, len(x) - window + 1, stride))
+    mats, Phis = [], []
+    for k in starts:
+        mats.append(observability_matrix(F[k:k + window - 1], model.H))
+        Phi = np.eye(model.nx)
+        for Fj in F[k:k + window - 1]:
+            Phi = Fj @ Phi
+        Phis.append(Phi)
+    return _profile(mats, Phis, window, rtol, starts)
+
+
+def empirical_gramian(model: StateSpaceModel, x0, u, delta=None) -> np.ndarray:
+    """Empirical observability Gramian of the nonlinear model from x0 under inputs u (M,):
+
+        W_ij = sum_k (z_k^{+i} - z_k^{-i}) . (z_k^{+j} - z_k^{-j}) / (4 delta_i delta_j)
+
+    where z^{+-i} is the noise-free output with x0 perturbed by +-delta_i along state i.
+    delta defaults to 1e-2 degC on T and 1e-4 on each operator (well below eps = 1e-3 would
+    probe the smoothing, well above it the max/min corners)."""
+    x0 = model._x(x0)
+    nx = model.nx
+    delta = np.r_[1e-2, np.full(model.n_ops, 1e-4)] if delta is None else np.asarray(delta, float)
+    if delta.shape != (nx,) or not np.all(delta > 0):
+        raise ValueError(f"delta must be {nx} numbers > 0, got {delta!r}")
+    dz = []
+    for i in range(nx):
+        e = np.zeros(nx)
+        e[i] = delta[i]
+        zp = trajectory(model, u, x0 + e) @ model.H.T
+        zm = trajectory(model, u, x0 - e) @ model.H.T
+        dz.append(((zp - zm) / (2 * delta[i])).ravel())
+    D = np.array(dz)
+    return D @ D.T

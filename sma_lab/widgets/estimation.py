@@ -1,0 +1,134 @@
+"""Panels and figures of notebooks 04 (observability) and 05 (EKF).
+
+Each compute function is pure (parameters -> dict of arrays and numbers) and is what the tests
+drive; the draw functions only plot a dict.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import estimation as es
+from .. import observability as ob
+from ..model import StateSpaceModel
+from ..params import PAPER
+from . import Panel
+
+
+# --- notebook 04 ---------------------------------------------------------------------------------
+def observability_data(mean: float = 0.5, amplitude: float = 0.5, period: float = 2.0, eps: float = 1e-3,
+                       window: int = 30, duration: float = 40.0, rtol: float = 1e-6) -> dict:
+    """A sine input u = mean + amplitude sin(2 pi t / period) [A^2] from 20 degC, and the
+    observability of the operators (Appendix A, ``window``-step O_w) and of the full state."""
+    model = StateSpaceModel(PAPER.with_(eps=float(eps)))
+    N = int(round(duration / model.thermal.Ts))
+    u = ob.sine_input(N, model.thermal.Ts, mean, amplitude, period)
+    x = ob.trajectory(model, u)
+    F = ob.jacobians(model, x)
+    po = ob.operator_observability(model, x, window=int(window), rtol=rtol)
+    ps = ob.state_observability(model, x, window=int(window), rtol=rtol)
+    t = np.arange(N) * model.thermal.Ts
+    return {"t": t, "u": u, "T": x[:, 0], "y": x[:, 1:] @ model.p, "lam": ob.retention_rates(F),
+            "t_win": t[po.k], "rank_w": po.rank, "rank_x": ps.rank, "sv_w": po.sv,
+            "forgotten_w": po.forgotten, "n_ops": model.n_ops, "nx": model.nx, "window": int(window),
+            "frac_full_w": float(np.mean(po.rank == model.n_ops)),
+            "frac_full_x": float(np.mean(ps.rank == model.nx))}
+
+
+def draw_observability(fig, d: dict) -> None:
+    ax = fig.subplots(2, 2, sharex=True).ravel()
+    ax[0].plot(d["t"], d["T"], color="0.2")
+    ax[0].set(ylabel="T [degC]", title="temperature")
+    im = ax[1].imshow(d["lam"].T, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=1,
+                      extent=[d["t"][0], d["t"][-1], 0.5, d["n_ops"] + 0.5], interpolation="nearest")
+    fig.colorbar(im, ax=ax[1], label="lambda_i")
+    ax[1].set(ylabel="operator i", title="retention rate (0 saturated, 1 elastic)")
+    ax[2].step(d["t_win"], d["rank_w"], where="post", label=f"O_w (operators, {d['window']} steps)")
+    ax[2].step(d["t_win"], d["rank_x"], where="post", label="O (full state)")
+    ax[2].axhline(d["n_ops"], color="0.5", ls=":")
+    ax[2].axhline(d["nx"], color="0.5", ls="--")
+    ax[2].set(xlabel="window start [s]", ylabel="numerical rank", ylim=(0, d["nx"] + 0.5))
+    ax[2].legend(loc="lower right", fontsize=8)
+    sv = np.clip(d["sv_w"], 1e-18, None)
+    ax[3].semilogy(d["t_win"], sv, lw=0.8)
+    ax[3].set(xlabel="window start [s]", ylabel="singular values of O_w", ylim=(1e-18, 1e3))
+    fig.tight_layout()
+
+
+def observability_panel(**initial) -> Panel:
+    """Widgets: input mean, amplitude and period, eps (log slider), window length."""
+    import ipywidgets as w
+
+    v = {"mean": 0.5, "amplitude": 0.5, "period": 2.0, "eps": 1e-3, "window": 30, **initial}
+    style = {"description_width": "initial"}
+    controls = {
+        "mean": w.FloatSlider(value=v["mean"], min=0.0, max=1.0, step=0.05, description="u mean",
+                              style=style),
+        "amplitude": w.FloatSlider(value=v["amplitude"], min=0.0, max=0.5, step=0.05, description="amplitude",
+                                   style=style),
+        "period": w.FloatLogSlider(value=v["period"], base=10, min=-0.5, max=1.7, step=0.05,
+                                   description="period [s]", style=style),
+        "eps": w.FloatLogSlider(value=v["eps"], base=10, min=-5, max=-1, step=0.25, description="eps",
+                                style=style),
+        "window": w.IntSlider(value=v["window"], min=5, max=60, step=1, description="window", style=style),
+    }
+    return Panel(controls=controls, compute=observability_data, draw=draw_observability, figsize=(11, 6))
+
+
+# --- notebook 05 ---------------------------------------------------------------------------------
+def figure10_data(model: StateSpaceModel | None = None, seed: int = 0, r_std: float = 0.5,
+                  time_unit: str = "sample", q_std_T: float = es.PAPER_Q_STD[0],
+                  q_std_w: float = es.PAPER_Q_STD[1], q_scale: float = 1.0, r_scale: float = 1.0,
+                  T_guess: float = 20.0) -> dict:
+    """One run of the paper's EKF experiment: truth with noise (q_std_T [degC], q_std_w, r_std
+    [degC and N/m]), a filter tuned with Q_a = q_scale Q, R_a = r_scale R, started at
+    initial_state(T_guess). Returns the series of Figure 10 and the run's MSEs."""
+    model = StateSpaceModel() if model is None else model
+    noise = es.NoiseSpec.from_std(q_std_T, q_std_w, r_std, r_std, model.n_ops)
+    u = es.paper_excitation(model.thermal.Ts, time_unit=time_unit)
+    rec = es.simulate_truth(model, u, noise, seed=seed)
+    run = es.run_ekf(model, rec, noise=noise.scaled(q=q_scale, r=r_scale), x0=model.initial_state(T_guess))
+    return {"t": rec.t, "u": rec.u, "T": rec.T, "T_meas": rec.z[:, 0], "T_hat": run.T_hat,
+            "y": rec.w @ model.p, "y_meas": rec.z[:, 1], "y_hat": run.y_hat,
+            "w_err": np.linalg.norm(run.x_hat[:, 1:] - rec.w, axis=1),
+            "T_sd": np.sqrt(run.P[:, 0, 0]), "mse": es.mse_table(model, rec, run),
+            "nis_mean": float(run.nis.mean()), "nees_mean": float(run.nees.mean())}
+
+
+def draw_figure10(fig, d: dict) -> None:
+    c = {"truth": "0.15", "measured": "#9aa5b1", "estimate": "#d1495b"}
+    ax = fig.subplots(3, 1, sharex=True)
+    ax[0].plot(d["t"], d["T_meas"], ".", ms=2, color=c["measured"], label="measured")
+    ax[0].plot(d["t"], d["T"], color=c["truth"], lw=1.2, label="true")
+    ax[0].plot(d["t"], d["T_hat"], color=c["estimate"], lw=1, label="EKF")
+    ax[0].set(ylabel="T [degC]", title="(a) temperature")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[1].plot(d["t"], d["y_meas"], ".", ms=2, color=c["measured"])
+    ax[1].plot(d["t"], d["y"], color=c["truth"], lw=1.2)
+    ax[1].plot(d["t"], d["y_hat"], color=c["estimate"], lw=1)
+    ax[1].set(ylabel="y [N/m]", title="(b) stiffness")
+    ax[2].plot(d["t"], d["w_err"], color=c["estimate"], lw=1)
+    ax[2].set(xlabel="t [s]", ylabel="|w_hat - w|", title="(c) operator-state error norm")
+    fig.tight_layout()
+
+
+def ekf_panel(**initial) -> Panel:
+    """Widgets: true process/measurement noise, the filter's Q/R scaling, the initial guess."""
+    import ipywidgets as w
+
+    v = {"r_std": 0.5, "q_std_w": 0.01, "q_scale": 1.0, "r_scale": 1.0, "T_guess": 20.0, **initial}
+    style = {"description_width": "initial"}
+    controls = {
+        "r_std": w.FloatSlider(value=v["r_std"], min=0.05, max=2.0, step=0.05, description="meas. std",
+                               style=style),
+        "q_std_w": w.FloatLogSlider(value=v["q_std_w"], base=10, min=-4, max=-1, step=0.25,
+                                    description="w process std", style=style),
+        "q_scale": w.FloatLogSlider(value=v["q_scale"], base=10, min=-2, max=2, step=0.25,
+                                    description="Q_a scale", style=style),
+        "r_scale": w.FloatLogSlider(value=v["r_scale"], base=10, min=-2, max=2, step=0.25,
+                                    description="R_a scale", style=style),
+        "T_guess": w.FloatSlider(value=v["T_guess"], min=0.0, max=100.0, step=5.0, description="T guess",
+                                 style=style),
+    }
+    return Panel(controls=controls, compute=lambda **kw: figure10_data(**kw), draw=draw_figure10,
+                 figsize=(10, 7))
