@@ -63,14 +63,30 @@ def fit_metrics(y_measured, y_model) -> dict:
 # The paper does not define its band or window (NOTES.md section 7); the band is a parameter,
 # 5 % of the step height by default. A step that never stays in the band reports the window
 # length as its settling time, settled=False, and its steady error over the window's last quarter.
+#
+# Overshoot and settling are read from y averaged over a centred window of smooth_s seconds
+# (default 1 s): a noisy output's single highest sample, or one noise spike leaving the band,
+# would otherwise decide them. RMSE and steady error use y itself.
 DEFAULT_BAND = 0.05
+DEFAULT_SMOOTH_S = 1.0
 
 
-def step_metrics(t, y, y_from: float, y_to: float, band: float = DEFAULT_BAND) -> dict:
+def moving_average(y, n: int) -> np.ndarray:
+    """Centred moving average over n samples (shorter windows at the ends)."""
+    y = np.asarray(y, dtype=float)
+    if n <= 1:
+        return y.copy()
+    k = np.ones(int(n))
+    return np.convolve(y, k, "same") / np.convolve(np.ones_like(y), k, "same")
+
+
+def step_metrics(t, y, y_from: float, y_to: float, band: float = DEFAULT_BAND,
+                 smooth_s: float = DEFAULT_SMOOTH_S) -> dict:
     """Metrics of one reference step: t [s] and y over the step's window (t[0] = the step).
 
     Returns {"from", "to", "overshoot_pct", "settling_s", "rmse", "steady_error", "settled"}.
-    band: half-width of the settling band as a fraction of |y_to - y_from| (default 0.05).
+    band: half-width of the settling band as a fraction of |y_to - y_from| (default 0.05);
+    smooth_s: averaging window [s] for overshoot and settling (0: raw samples).
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -83,10 +99,14 @@ def step_metrics(t, y, y_from: float, y_to: float, band: float = DEFAULT_BAND) -
         raise ValueError(f"a step needs y_from != y_to (finite), got {y_from!r} -> {y_to!r}")
     if not (np.isfinite(band) and 0 < band < 1):
         raise ValueError(f"band must be a fraction in (0, 1), got {band!r}")
+    if not (np.isfinite(smooth_s) and smooth_s >= 0):
+        raise ValueError(f"smooth_s must be a finite number >= 0 [s], got {smooth_s!r}")
     e = y - y_to
-    beyond = e * np.sign(height)  # > 0: past the target in the step's direction
+    dt = float(np.median(np.diff(t)))
+    e_s = moving_average(e, int(round(smooth_s / dt)) if dt > 0 else 1)
+    beyond = e_s * np.sign(height)  # > 0: past the target in the step's direction
     overshoot = max(0.0, float(beyond.max())) / abs(height) * 100.0
-    outside = np.abs(e) > band * abs(height)
+    outside = np.abs(e_s) > band * abs(height)
     settled = not bool(outside[-1])
     if settled:
         idx = int(np.nonzero(outside)[0][-1]) + 1 if outside.any() else 0
@@ -99,7 +119,7 @@ def step_metrics(t, y, y_from: float, y_to: float, band: float = DEFAULT_BAND) -
             "rmse": float(np.sqrt(np.mean(e**2))), "steady_error": steady, "settled": settled}
 
 
-def steps_summary(t, y, y_ref, band: float = DEFAULT_BAND) -> dict:
+def steps_summary(t, y, y_ref, band: float = DEFAULT_BAND, smooth_s: float = DEFAULT_SMOOTH_S) -> dict:
     """Step metrics for every change of the reference y_ref, and their average.
 
     t [s], y, y_ref: equal-length 1-D arrays; each window runs from one change of y_ref to the
@@ -118,7 +138,7 @@ def steps_summary(t, y, y_ref, band: float = DEFAULT_BAND) -> dict:
     if starts.size == 0:
         raise ValueError("y_ref never changes: there is no step to judge")
     ends = np.r_[starts[1:], t.size]
-    steps = [step_metrics(t[a:b], y[a:b], y_ref[a - 1], y_ref[a], band)
+    steps = [step_metrics(t[a:b], y[a:b], y_ref[a - 1], y_ref[a], band, smooth_s)
              for a, b in zip(starts, ends, strict=True)]
     keys = ("overshoot_pct", "settling_s", "rmse", "steady_error")
     return {"steps": steps, "average": {k: float(np.mean([s[k] for s in steps])) for k in keys}}

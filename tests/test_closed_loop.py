@@ -1,0 +1,198 @@
+"""The closed loop: scenario, paper-mode plant, measurement-only controllers, the record."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sma_lab import closed_loop as cl
+from sma_lab.controllers.mpc import MPCSettings
+from sma_lab.estimation import NoiseSpec
+
+
+def test_default_scenario_is_table5_with_40_s_per_level():
+    sc = cl.Scenario()
+    t, ref = sc.reference()
+    assert sc.levels == (80.0, 90.0, 110.0, 150.0, 120.0, 90.0)
+    assert t.size == ref.size == 6 * 400
+    assert t[1] - t[0] == pytest.approx(0.1)
+    assert list(ref[::400]) == list(sc.levels)
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    ({"levels": (80.0,)}, "levels"), ({"levels": (80.0, 80.0, 90.0)}, "levels"),
+    ({"step_s": 0.0}, "step_s"), ({"Ts": float("nan")}, "Ts"), ({"step_s": 0.5}, "step_s"),
+])
+def test_bad_scenarios_raise(kwargs, word):
+    with pytest.raises(ValueError, match=word):
+        cl.Scenario(**kwargs)
+
+
+def test_paper_plant_same_seed_same_readings_and_noise_of_the_stated_size():
+    a, b = cl.PaperPlant(seed=3), cl.PaperPlant(seed=3)
+    ra = [(r.t, r.T_meas, r.y_meas) for r in (a.step(0.7) for _ in range(50))]
+    rb = [(r.t, r.T_meas, r.y_meas) for r in (b.step(0.7) for _ in range(50))]
+    assert ra == rb
+    p = cl.PaperPlant(noise=NoiseSpec.from_std(0.0, 0.0, 0.5, 0.5), seed=0)
+    err = []
+    for _ in range(2000):
+        r = p.step(0.0)
+        T, y = p.true_state()
+        err.append((r.T_meas - T, r.y_meas - y))
+    assert np.std(err, axis=0) == pytest.approx([0.5, 0.5], rel=0.1)
+
+
+def test_paper_plant_clips_the_current_and_rejects_bad_input():
+    p = cl.PaperPlant(seed=0)
+    assert p.step(3.0).current_A == 1.0
+    assert p.step(-1.0).current_A == 0.0
+    with pytest.raises(ValueError, match="current_A"):
+        p.step(float("nan"))
+    with pytest.raises(ValueError, match="seed"):
+        cl.PaperPlant(seed=-1)
+
+
+class Spy:
+    """A controller that records what it is shown."""
+
+    name = "spy"
+
+    def reset(self):
+        self.seen = []
+
+    def __call__(self, T_meas, y_meas, y_ref):
+        self.seen.append((T_meas, y_meas, y_ref))
+        return 0.25, {"k": len(self.seen)}
+
+
+def test_the_controller_sees_only_the_readings_and_its_input_reaches_the_plant():
+    spy = Spy()
+    rec = cl.run(spy, cl.PaperPlant(seed=1), cl.Scenario(levels=(80.0, 100.0), step_s=2.0))
+    seen = np.array(spy.seen)
+    assert np.array_equal(seen[:, 0], rec.T_meas) and np.array_equal(seen[:, 1], rec.y_meas)
+    assert np.array_equal(seen[:, 2], rec.y_ref)
+    assert not np.allclose(rec.T_meas, rec.T_true)  # the readings are noisy, the truth is not shown
+    assert np.all(rec.u == 0.25) and np.allclose(rec.current_A, 0.5)
+    assert list(rec.info["k"]) == list(range(1, 41))
+    # the plant really got the current: it heats toward T_ss(0.25)
+    assert rec.T_true[-1] > rec.T_true[0] + 5
+
+
+def test_scenario_and_plant_sampling_periods_must_agree():
+    with pytest.raises(ValueError, match="Ts"):
+        cl.run(Spy(), cl.PaperPlant(), cl.Scenario(Ts=0.2))
+
+
+@pytest.fixture(scope="module")
+def paper_mpc_record():  # the full default scenario: about 10 s
+    setup = cl.paper_setup()
+    ctrl = cl.EKFMPC(cl.StateSpaceModel(setup.preset), setup.noise)
+    return ctrl.settings, cl.run(ctrl, setup.plant_factory(), cl.Scenario())
+
+
+@pytest.mark.slow
+def test_default_paper_scenario_mpc_never_fails_and_respects_every_bound(paper_mpc_record):
+    s, rec = paper_mpc_record
+    info = rec.info
+    assert np.all(info["success"]), f"{np.sum(~info['success'])} failed solves"
+    assert np.all((rec.u >= s.u_min) & (rec.u <= s.u_max))
+    assert np.all((info["du"] >= s.du_min - 1e-12) & (info["du"] <= s.du_max + 1e-12))
+    assert np.allclose(np.diff(np.r_[0.0, rec.u]), info["du"])  # du is what was applied
+    assert np.all(info["slack"] == 0.0)  # the soft output bounds never had to give
+    assert np.all(info["y_plan_min"] >= s.y_min - 1e-5) and np.all(info["y_plan_max"] <= s.y_max + 1e-5)
+
+
+@pytest.mark.slow
+def test_default_paper_scenario_mpc_tracks_every_level(paper_mpc_record):
+    _, rec = paper_mpc_record
+    m = rec.metrics()
+    assert all(st["settled"] for st in m["steps"])
+    for st in m["steps"]:
+        assert st["steady_error"] < 1.0
+
+
+def test_mpc_output_bound_holds_on_the_plant_in_closed_loop():
+    setup = cl.paper_setup(NoiseSpec.from_std(1e-4, 1e-5, 1e-3, 1e-3))
+    s = MPCSettings(y_max=135.0)
+    ctrl = cl.EKFMPC(cl.StateSpaceModel(setup.preset), setup.noise, s)
+    rec = cl.run(ctrl, setup.plant_factory(), cl.Scenario(levels=(80.0, 150.0), step_s=15.0))
+    assert np.all(rec.info["success"])
+    assert rec.y_true.max() <= 135.0 + 0.05  # noise-level tolerance: the estimate is not the truth
+    assert rec.y_true.max() > 134.0
+
+
+def test_rti_variant_runs_in_the_same_loop():
+    setup = cl.paper_setup()
+    ctrl = cl.EKFMPC(cl.StateSpaceModel(setup.preset), setup.noise, solver="rti")
+    rec = cl.run(ctrl, setup.plant_factory(), cl.Scenario(levels=(80.0, 110.0), step_s=15.0))
+    assert ctrl.name == "EKF-RTI-MPC"
+    assert np.all(rec.info["success"])
+    assert abs(np.mean(rec.y_true[-50:]) - 110.0) < 1.0
+    with pytest.raises(ValueError, match="solver"):
+        cl.EKFMPC(cl.StateSpaceModel(), setup.noise, solver="sqp")
+
+
+def test_pid_tuning_starts_from_the_relay_experiment_and_picks_from_its_grid():
+    setup = cl.paper_setup()
+    sc = cl.Scenario(step_s=10.0)
+    tun = cl.tune_pid(setup.plant_factory, sc, kp_grid=(0.3, 1.0), ti_grid=(1.0,))
+    assert tun.zn.Kp == pytest.approx(0.6 * tun.Ku) and tun.zn.Ti == pytest.approx(0.5 * tun.Pu)
+    assert tun.kp_scale in (0.3, 1.0)
+    assert tun.gains.Kp == pytest.approx(tun.zn.Kp * tun.kp_scale)
+    scores = {kp: s for kp, _, s in tun.grid}
+    assert scores[tun.kp_scale] == min(scores.values())
+
+
+@pytest.mark.slow
+def test_paper_mode_comparison_ranks_ekf_mpc_best_in_average_rmse():
+    res = cl.compare(cl.paper_setup())
+    rmse = {n: m["average"]["rmse"] for n, m in res["metrics"].items()}
+    assert set(rmse) == set(cl.CONTROLLERS)
+    assert rmse["EKF-MPC"] == min(rmse.values()), rmse
+    table = cl._table(res["metrics"])
+    assert [(s["from"], s["to"]) for s in table["PID"]["steps"]] == [(80, 90), (90, 110), (110, 150),
+                                                                    (150, 120), (120, 90)]
+    assert all(math.isfinite(v) for v in table["Feedforward"]["average"].values())
+
+
+def test_control_panel_reruns_when_a_widget_moves():
+    from sma_lab.widgets.control import control_panel, tracking_data
+
+    d = tracking_data(Np=8, Nc=3, step_s=5.0, with_pid=False)
+    assert d["settings"].Np == 8 and set(d["records"]) == {"EKF-MPC"}
+    panel = control_panel(Np=6, Nc=2)
+    n = panel.updates
+    before = panel.data["records"]["EKF-MPC"].u.copy()
+    panel.controls["R"].value = 50.0
+    assert panel.updates == n + 1
+    assert panel.data["settings"].R == 50.0
+    assert not np.allclose(panel.data["records"]["EKF-MPC"].u, before)  # heavier R, other inputs
+    with pytest.raises(ValueError, match="plant"):
+        tracking_data(plant="lab")
+
+
+@pytest.mark.slow
+def test_reproduce_section_writes_the_contract_keys_and_figures(tmp_path):
+    res = cl.reproduce_section(tmp_path, quick=True)
+    assert {"paper", "rig", "mpc_solve_ms", "mpc_failures"} <= set(res)
+    assert set(res["mpc_solve_ms"]) == {"median", "p95", "max"}
+    assert isinstance(res["mpc_failures"], int)
+    for mode in ("paper", "rig"):
+        assert set(res[mode]) == {"EKF-MPC", "PID", "Feedforward"}
+        for c in res[mode].values():
+            assert len(c["steps"]) == 5
+            assert {"from", "to", "overshoot_pct", "settling_s", "rmse", "steady_error"} <= set(c["steps"][0])
+            assert set(c["average"]) == {"overshoot_pct", "settling_s", "rmse", "steady_error"}
+        assert (tmp_path / f"control_figure12_{mode}.png").stat().st_size > 0
+    import json
+
+    json.dumps(res)  # JSON-ready
+
+
+def test_panel_compute_runs_on_the_rig_with_the_identified_model():
+    from sma_lab.widgets.control import tracking_data
+
+    d = tracking_data(plant="rig", step_s=5.0, with_pid=False)
+    rec = d["records"]["EKF-MPC"]
+    assert d["plant"] == "rig" and np.all(np.isfinite(rec.y_true))
+    assert rec.y_true.max() > 100.0  # it heats toward the 110 and 150 N/m levels
