@@ -38,8 +38,35 @@ def _cmd_site(args) -> int:
     return 0
 
 
-# (anchor: rig-data command)
-# (anchor: fit command)
+def _cmd_rig_data(args) -> int:
+    from .data import RIG_DATA_TS, write_rig_csv
+
+    Ts = RIG_DATA_TS if args.Ts is None else args.Ts
+    path, rows = write_rig_csv(args.out, seed=args.seed, Ts=Ts, force=args.force)
+    print(f"wrote {path} ({rows} rows, seed {args.seed}, Ts {Ts:g} s)")
+    return 0
+
+
+def _cmd_fit(args) -> int:
+    import json
+    from pathlib import Path
+
+    from .identify import PSOOptions, fit_table
+    from .params import atomic_write_text
+
+    out = Path(args.json)
+    if out.exists() and not args.force:  # refuse before spending the fit's time
+        raise FileExistsError(f"{out} exists; pass --force to replace it")
+    options = PSOOptions(n_particles=args.particles, iters=args.iters, progress=args.progress)
+    res = fit_table(args.file, args.input, args.output, args.model, flip_output=args.flip_output,
+                    time_col=args.time, seed=args.seed, options=options,
+                    refine_fit=False if args.no_refine else None)
+    doc = {"file": str(args.file), "input": args.input, "output": args.output,
+           "flip_output": bool(args.flip_output), **res.to_dict()}
+    atomic_write_text(out, json.dumps(doc, indent=2) + "\n", overwrite=args.force)
+    print(f"{res.model}: rmse {res.metrics['rmse']:.4g}, aae {res.metrics['aae']:.4g}, "
+          f"mrde {res.metrics['mrde_pct']:.2f} % over {res.n_samples} samples; wrote {out}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -63,8 +90,27 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("--notebook", action="append", help="build only this notebook (repeatable)")
     si.set_defaults(func=_cmd_site)
 
-    # (anchor: rig-data parser)
-    # (anchor: fit parser)
+    rd = sub.add_parser("rig-data", help="write the virtual rig's identification experiment as CSV")
+    rd.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    rd.add_argument("--out", required=True, help="CSV file to write (e.g. data/rig_identification.csv)")
+    rd.add_argument("--Ts", type=float, default=None, help="sampling period in s (default 0.01)")
+    rd.add_argument("--force", action="store_true", help="replace an existing file")
+    rd.set_defaults(func=_cmd_rig_data)
+    ft = sub.add_parser("fit", help="fit the GPI or SGPI model to a file's input and output columns")
+    ft.add_argument("file", help="whitespace- or comma-separated table with a header row")
+    ft.add_argument("--input", required=True, help="input column (temperature, degC)")
+    ft.add_argument("--output", required=True, help="output column (e.g. stiffness or strain)")
+    ft.add_argument("--model", choices=("sgpi", "gpi"), default="sgpi", help="default sgpi")
+    ft.add_argument("--flip-output", action="store_true", help="fit max(y) - y (strain falling on heating)")
+    ft.add_argument("--json", required=True, help="where to write the parameters and metrics")
+    ft.add_argument("--seed", type=int, default=0, help="swarm seed (default 0)")
+    ft.add_argument("--time", default=None, help="time column that must increase (default: one named time/t)")
+    ft.add_argument("--particles", type=int, default=40, help="swarm size (default 40)")
+    ft.add_argument("--iters", type=int, default=150, help="swarm iterations (default 150)")
+    ft.add_argument("--no-refine", action="store_true", help="skip the SGPI's gradient refinement")
+    ft.add_argument("--progress", action="store_true", help="show a progress bar")
+    ft.add_argument("--force", action="store_true", help="replace an existing --json file")
+    ft.set_defaults(func=_cmd_fit)
     return p
 
 

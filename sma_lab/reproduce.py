@@ -61,8 +61,24 @@ def _operator_figure(path: Path) -> None:
     plt.close(fig)
 
 
+def _lazy(module: str):
+    """A section living in another module, imported only when it runs (it may be heavy)."""
+
+    def run(out: Path, quick: bool) -> dict:
+        import importlib
+
+        return importlib.import_module(module).reproduce_section(out, quick)
+
+    run.__name__ = f"{module}.reproduce_section"
+    return run
+
+
+# results.json keys -> section functions, in the order of the paper
 SECTIONS = {
     "model": model_section,
+    "identification": _lazy("sma_lab.identify"),
+    "ekf": _lazy("sma_lab.estimation"),
+    "control": _lazy("sma_lab.closed_loop"),
 }
 
 

@@ -1,0 +1,157 @@
+"""Fitting: PSO then refinement (``fit``), the result, an estimator, and fitting a user's file."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..hysteresis import model_for
+from ..metrics import fit_metrics
+from ..params import HYSTERESIS_NAMES, HysteresisParams, check_n_ops
+from .objective import MIN_SAMPLES, Bounds, Objective, bounds_preset
+from .pso import PSOOptions, pso
+from .refine import refine
+
+
+# --- fitting ----------------------------------------------------------------------------------
+@dataclass
+class FitResult:
+    """A fitted model: name, parameters, Table 2 metrics on the fitted data, and how it was got.
+
+    cost_pso / cost: MSE after the swarm / after refinement (equal when not refined); history:
+    the swarm's best cost per iteration; wall_s: {"pso", "refine"} seconds.
+    """
+
+    model: str
+    params: HysteresisParams
+    metrics: dict
+    n_samples: int
+    seed: int | None
+    history: np.ndarray
+    cost_pso: float
+    cost: float
+    n_evals: int
+    n_ops: int = 11
+    eps: float | None = 1e-3
+    fixed: dict = field(default_factory=dict)
+    wall_s: dict = field(default_factory=dict)
+
+    def predict(self, T) -> np.ndarray:
+        return model_for(self.params, self.n_ops, self.eps).simulate(T)
+
+    def to_dict(self) -> dict:
+        """JSON-ready: model, parameters, rmse, aae, mrde_pct, n_samples, seed and the details."""
+        names = zip(HYSTERESIS_NAMES, self.params.to_array(), strict=True)
+        return {"model": self.model, "parameters": {n: float(v) for n, v in names},
+                **{k: float(v) for k, v in self.metrics.items()}, "n_samples": self.n_samples,
+                "seed": self.seed, "n_ops": self.n_ops, "eps": self.eps, "fixed": self.fixed,
+                "mse_pso": self.cost_pso, "mse": self.cost, "n_evals": self.n_evals,
+                "wall_s": {k: round(v, 3) for k, v in self.wall_s.items()}}
+
+
+def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds: Bounds | None = None,
+        fixed=None, options: PSOOptions | None = None, refine_fit: bool | None = None,
+        max_nfev: int = 100, seed: int | None = 0, start=None) -> FitResult:
+    """Fit GPI or SGPI to a record: PSO over the free parameters, then (SGPI) refinement.
+
+    T [degC] and y (K samples, time order); bounds default to bounds_preset of the data; fixed
+    default {'rho': normalised_rho(y)} (see sma_lab.identify.objective); refine_fit default True
+    for SGPI, and refining a GPI raises ValueError. start: optional parameter sets (a
+    HysteresisParams or an (m, 11) array, paper coordinates) placed in the initial swarm, e.g. an
+    SGPI fit to warm-start a GPI fit.
+    """
+    obj = Objective(T, y, model, n_ops, eps, fixed)
+    if bounds is None:
+        bounds = bounds_preset((obj.T.min(), obj.T.max()), (obj.y.min(), obj.y.max()), n_ops,
+                               obj.fixed.get("rho"))
+    elif not isinstance(bounds, Bounds):
+        raise ValueError("bounds must be a sma_lab.identify.Bounds")
+    refine_fit = (model == "sgpi") if refine_fit is None else bool(refine_fit)
+    if refine_fit and model != "sgpi":
+        raise ValueError("refine_fit: only the SGPI is smooth enough to refine; use refine_fit=False")
+    low, high = np.asarray(bounds.low)[obj.free], np.asarray(bounds.high)[obj.free]
+    x0 = None
+    if start is not None:
+        x0 = obj.free_of(start.to_array() if isinstance(start, HysteresisParams) else start)
+    res = pso(obj, low, high, options, seed, x0=x0)
+    z, cost, wall = res.x, res.cost, {"pso": res.wall_s}
+    if refine_fit:
+        ref = refine(obj, z, max_nfev=max_nfev, bounds=bounds)
+        wall["refine"] = ref.wall_s
+        if ref.cost < cost:  # least_squares never ends worse than its start, but be explicit
+            z, cost = ref.x, ref.cost
+    params = HysteresisParams.from_array(obj.full(z))
+    y_fit = model_for(params, n_ops, obj.eps).simulate(obj.T)
+    return FitResult(model, params, fit_metrics(obj.y, y_fit), int(obj.T.size), seed, res.history,
+                     res.cost, cost, obj.n_evals, check_n_ops(n_ops), obj.eps, obj.fixed, wall)
+
+
+class HysteresisRegressor:
+    """A scikit-learn-like estimator: ``fit(T, y)`` then ``predict(T)``; ``score`` is R^2.
+
+    Keyword arguments as for ``fit``; after fitting, ``result_`` is the FitResult and
+    ``params_`` its HysteresisParams. Predictions start from the virgin state at T[0].
+    """
+
+    def __init__(self, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds=None, fixed=None,
+                 options: PSOOptions | None = None, refine_fit: bool | None = None, seed: int | None = 0):
+        self.model, self.n_ops, self.eps, self.bounds, self.fixed = model, n_ops, eps, bounds, fixed
+        self.options, self.refine_fit, self.seed = options, refine_fit, seed
+
+    def fit(self, T, y) -> HysteresisRegressor:
+        self.result_ = fit(T, y, self.model, n_ops=self.n_ops, eps=self.eps, bounds=self.bounds,
+                           fixed=self.fixed, options=self.options, refine_fit=self.refine_fit, seed=self.seed)
+        self.params_ = self.result_.params
+        return self
+
+    def predict(self, T) -> np.ndarray:
+        if not hasattr(self, "result_"):
+            raise ValueError("HysteresisRegressor: call fit(T, y) before predict(T)")
+        return self.result_.predict(T)
+
+    def score(self, T, y) -> float:
+        y = np.asarray(y, dtype=float)
+        return float(1.0 - np.sum((y - self.predict(T)) ** 2) / np.sum((y - y.mean()) ** 2))
+
+
+# --- fitting a user's file (sma-lab fit) ------------------------------------------------------
+TIME_COLUMNS = ("time", "time_s", "t")  # a column with one of these names (any case) must increase
+
+
+def fit_table(path, input_col: str, output_col: str, model: str = "sgpi", *, flip_output: bool = False,
+              time_col: str | None = None, seed: int | None = 0, options: PSOOptions | None = None,
+              refine_fit: bool | None = None) -> FitResult:
+    """Fit a model to two columns of a whitespace- or comma-separated file with a header.
+
+    The row order is the time order. If the file has a time column (time_col, or one named
+    time / time_s / t in any case), it must increase strictly, else the rows are not a record
+    and ValueError says at which data row. flip_output fits max(y) - y (strain that falls on
+    heating). The input must vary, the output must vary, and there must be MIN_SAMPLES rows;
+    NaN or a missing column are reported by sma_lab.data.load_table with line and column.
+    """
+    from ..data import load_table
+
+    table = load_table(path)
+    for role, col in (("--input", input_col), ("--output", output_col)):
+        if col not in table:
+            raise ValueError(f"{path}: no column {col!r} for {role}; available: {', '.join(table)}")
+    if time_col is None:
+        time_col = next((c for c in table if c.lower() in TIME_COLUMNS), None)
+    elif time_col not in table:
+        raise ValueError(f"{path}: no time column {time_col!r}; available: {', '.join(table)}")
+    if time_col is not None:
+        bad = np.flatnonzero(np.diff(table[time_col]) <= 0)
+        if bad.size:
+            raise ValueError(f"{path}: rows are not in time order: column {time_col!r} does not increase "
+                             f"at data row {int(bad[0]) + 2}")
+    T, y = table[input_col], table[output_col]
+    if T.size < MIN_SAMPLES:
+        raise ValueError(f"{path}: {T.size} data rows; need at least {MIN_SAMPLES} to fit")
+    if np.ptp(T) <= 0:
+        raise ValueError(f"{path}: column {input_col!r} (--input) is constant: nothing to identify")
+    if np.ptp(y) <= 0:
+        raise ValueError(f"{path}: column {output_col!r} (--output) is constant: nothing to identify")
+    if flip_output:
+        y = y.max() - y
+    return fit(T, y, model, options=options, refine_fit=refine_fit, seed=seed)

@@ -1,0 +1,138 @@
+"""A global-best particle swarm optimiser, vectorised over the swarm.
+
+The objective is called once per iteration with all P positions (a (P, d) array), so with
+sma_lab.identify.Objective the whole swarm is one batched hysteresis simulation.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+
+# --- the particle swarm -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class PSOOptions:
+    """Global-best PSO settings.
+
+    n_particles >= 2, iters >= 1; inertia w (optionally falling linearly to inertia_end) and
+    accelerations c1 (towards the particle's own best) and c2 (towards the swarm's best). The
+    defaults w = 0.5, c1 = 2.0, c2 = 1.5, v_max = 0.15 were chosen on the rig's identification
+    record (12 seeds, 6040 evaluations): with the usual constriction values (0.7298, 1.49618,
+    1.49618) more runs ended in poor basins; a stronger pull to each particle's own best and a
+    tighter clamp keep the swarm exploring longer. v_max: velocity clamp as a fraction of each
+    bound's width, in (0, 1]. boundary: 'reflect' (mirror the position, reverse the velocity) or
+    'clip' (stop at the wall, zero the velocity). Stop early when the best cost has
+    not improved by a relative stall_tol for stall_iters iterations. progress: a tqdm bar.
+    """
+
+    n_particles: int = 40
+    iters: int = 150
+    inertia: float = 0.5
+    inertia_end: float | None = None
+    c1: float = 2.0
+    c2: float = 1.5
+    v_max: float = 0.15
+    boundary: str = "reflect"
+    stall_iters: int = 30
+    stall_tol: float = 1e-6
+    progress: bool = False
+
+    def __post_init__(self):
+        for name, lo in (("n_particles", 2), ("iters", 1), ("stall_iters", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise ValueError(f"PSOOptions.{name} must be an integer >= {lo}, got {v!r}")
+        for name in ("inertia", "c1", "c2", "stall_tol", "inertia_end"):
+            v = getattr(self, name)
+            if v is None and name == "inertia_end":
+                continue
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"PSOOptions.{name} must be a finite number >= 0, got {v!r}")
+        if not 0 < self.v_max <= 1:
+            raise ValueError(f"PSOOptions.v_max must lie in (0, 1], got {self.v_max!r}")
+        if self.boundary not in ("reflect", "clip"):
+            raise ValueError(f"PSOOptions.boundary must be 'reflect' or 'clip', got {self.boundary!r}")
+
+
+@dataclass
+class PSOResult:
+    """x: best position, cost: its cost; history[j]: best cost after iteration j (0 = the initial
+    swarm); n_evals: objective evaluations; stop: 'stall' or 'iters'; wall_s: seconds;
+    pbest, pbest_cost: every particle's best position (P, d) and cost (P,) at the end."""
+
+    x: np.ndarray
+    cost: float
+    history: np.ndarray
+    n_evals: int
+    n_iters: int
+    stop: str
+    wall_s: float
+    pbest: np.ndarray | None = None
+    pbest_cost: np.ndarray | None = None
+
+
+def _keep_inside(x, v, low, high, boundary):
+    if boundary == "clip":
+        out = (x < low) | (x > high)
+        return np.clip(x, low, high), np.where(out, 0.0, v)
+    over, under = x > high, x < low
+    x = np.where(over, 2 * high - x, np.where(under, 2 * low - x, x))
+    v = np.where(over | under, -v, v)
+    return np.clip(x, low, high), v  # clip: a second wall within one step (v_max <= width)
+
+
+def pso(fun, low, high, options: PSOOptions | None = None, seed=None, x0=None) -> PSOResult:
+    """Minimise fun over the box [low, high] with a global-best particle swarm.
+
+    fun maps positions (P, d) to costs (P,) in one call (the swarm is evaluated as a batch).
+    seed: an int or a numpy Generator; x0: optional (m, d) positions placed in the initial swarm
+    (the rest is uniform in the box).
+    """
+    from tqdm.auto import tqdm
+
+    low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+    if low.ndim != 1 or low.shape != high.shape or not np.all(low < high):
+        raise ValueError("pso: low and high must be 1-D of equal length with low < high everywhere")
+    o = PSOOptions() if options is None else options
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    width = high - low
+    vmax = o.v_max * width
+    x = low + rng.random((o.n_particles, low.size)) * width
+    if x0 is not None:
+        x0 = np.atleast_2d(np.asarray(x0, dtype=float))[: o.n_particles]
+        x[: len(x0)] = np.clip(x0, low, high)
+    v = rng.uniform(-1, 1, x.shape) * vmax
+    cost = np.asarray(fun(x), dtype=float)
+    pbest, pcost = x.copy(), cost.copy()
+    g = int(np.argmin(pcost))
+    history = [pcost[g]]
+    n_evals, stall, stop = o.n_particles, 0, "iters"
+    bar = tqdm(total=o.iters, desc="PSO", disable=not o.progress, leave=False)
+    w_end = o.inertia if o.inertia_end is None else o.inertia_end
+    for it in range(o.iters):
+        inertia = o.inertia + (w_end - o.inertia) * it / max(o.iters - 1, 1)
+        r1, r2 = rng.random(x.shape), rng.random(x.shape)
+        v = inertia * v + o.c1 * r1 * (pbest - x) + o.c2 * r2 * (pbest[g] - x)
+        v = np.clip(v, -vmax, vmax)
+        x, v = _keep_inside(x + v, v, low, high, o.boundary)
+        cost = np.asarray(fun(x), dtype=float)
+        n_evals += o.n_particles
+        better = cost < pcost
+        pbest[better], pcost[better] = x[better], cost[better]
+        best_before = history[-1]
+        g = int(np.argmin(pcost))
+        history.append(pcost[g])
+        stall = stall + 1 if best_before - pcost[g] <= o.stall_tol * abs(best_before) else 0
+        bar.update(1)
+        bar.set_postfix(cost=f"{pcost[g]:.4g}", refresh=False)
+        if stall >= o.stall_iters:
+            stop = "stall"
+            break
+    bar.close()
+    return PSOResult(pbest[g].copy(), float(pcost[g]), np.array(history), n_evals, len(history) - 1,
+                     stop, time.perf_counter() - t0, pbest, pcost)
