@@ -30,7 +30,7 @@ from .model import StateSpaceModel
 # Q_c = diag(0.1^2, 0.01^2 x 11) (Section 4): std 0.1 degC per step on T, 0.01 on each w_i.
 PAPER_Q_STD = (0.1, 0.01)
 # R_c: the paper prints diag(0.25^2, 0.25^2), but its Table 3 "measured" MSEs (0.2499, 0.2409)
-# are the variance of noise with std 0.5. Both readings are kept (NOTES.md section 5); the keys
+# are the variance of noise with std 0.5. Both readings are kept (docs/paper_notes.md section 5); the keys
 # are the ones of results.json.
 R_READINGS = {"R_std_0.25": 0.25, "R_std_0.5": 0.5}
 

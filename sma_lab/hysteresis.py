@@ -57,7 +57,7 @@ def envelope_slopes(theta, T, ops=NP_OPS):
 
 
 def thresholds(c, n_ops: int):
-    """r_i = c (i - 1), i = 1..n (r_1 = 0: the reading of NOTES.md section 2 that checks out)."""
+    """r_i = c (i - 1), i = 1..n (r_1 = 0: the reading of docs/paper_notes.md section 2 that checks out)."""
     return c * np.arange(n_ops, dtype=float)
 
 
@@ -206,7 +206,7 @@ def model_for(params, n_ops: int = 11, eps: float | None = 1e-3):
 def triangle_loop(T_low: float = 20.0, T_high: float = 110.0, n_per_leg: int = 500) -> np.ndarray:
     """A full major loop T_low -> T_high -> T_low [degC], n_per_leg samples each way.
 
-    The SGPI's peak depends on the number of samples (its bias accumulates per step, NOTES.md
+    The SGPI's peak depends on the number of samples (its bias accumulates per step, docs/paper_notes.md
     section 3), so the loop's resolution is part of its definition.
     """
     up = np.linspace(T_low, T_high, n_per_leg)

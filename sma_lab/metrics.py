@@ -60,7 +60,7 @@ def fit_metrics(y_measured, y_model) -> dict:
 #   RMSE           sqrt(mean((y - b)^2)) over the whole window (transient included)
 #   steady error   mean |y - b| after settling
 #
-# The paper does not define its band or window (NOTES.md section 7); the band is a parameter,
+# The paper does not define its band or window (docs/paper_notes.md section 7); the band is a parameter,
 # 5 % of the step height by default. A step that never stays in the band reports the window
 # length as its settling time, settled=False, and its steady error over the window's last quarter.
 #

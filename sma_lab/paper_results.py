@@ -6,7 +6,7 @@ this module holds what the paper *measured*, table by table.
 
 from __future__ import annotations
 
-# Section 4: the model's check values (NOTES.md section 2: the formulas give 80.617).
+# Section 4: the model's check values (docs/paper_notes.md section 2: the formulas give 80.617).
 MODEL = {"y0": 80.6190, "y_min": 80.6, "y_max": 153.3}
 
 # Table 2: identification error indices on the authors' (unpublished) bench data.
@@ -15,7 +15,7 @@ TABLE2 = {
     "gpi": {"rmse": 1.3690, "aae": 1.0328, "mrde_pct": 6.12},
 }
 
-# Table 3: MSE against truth, measured vs EKF-estimated (R_c as printed, see NOTES.md section 5).
+# Table 3: MSE against truth, measured vs EKF-estimated (R_c as printed, see docs/paper_notes.md section 5).
 TABLE3 = {"T_measured": 0.2499, "T_estimated": 0.1383, "y_measured": 0.2409, "y_estimated": 0.2068}
 
 # Table 4: MSE of the estimation errors with Q_a scaled by 0.1 / 1 / 10.

@@ -187,13 +187,13 @@ PAPER = Preset(
         Ts=0.1,  # Section 4: sampling time 0.1 s
         # Section 4 prints a_c = 0.0602. Read literally that is a 0.1 s time constant and a
         # 1.28 degC ambient; 1 - 0.0602 gives exactly T_amb = 20.0 degC (the paper's T0) and a
-        # 1.66 s time constant that a 1.5 s MPC look-ahead "covers". NOTES.md section 1.
+        # 1.66 s time constant that a 1.5 s MPC look-ahead "covers". docs/paper_notes.md section 1.
         a_c=0.9398,
         b_c=5.0830,  # Section 4
         c_c=1.2040,  # Section 4
     ),
     # Table 1. The paper writes r_i = c i; its printed w0 only checks out with r_1 = 0, i.e.
-    # r_i = c (i - 1), which sma_lab.hysteresis uses. NOTES.md section 2.
+    # r_i = c (i - 1), which sma_lab.hysteresis uses. docs/paper_notes.md section 2.
     hysteresis=HysteresisParams(
         a0=0.3301, a1=0.1034, a2=-7.2809, a3=1.1976,
         b0=1.2183, b1=0.0509, b2=-3.5333, b3=1.6089,

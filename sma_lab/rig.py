@@ -52,7 +52,7 @@ class RigParams:
 
     Thermal model (sma_lab.thermal, continuous form dT/dt = a_th T + b_th I^2 + c,
     c = -a_th T_amb). Defaults are the paper's Section 4 values read as forward Euler at
-    Ts = 0.1 s (NOTES.md section 1): time constant 1.66 s, ambient 20 degC, T_ss(1 A) = 104.4 degC.
+    Ts = 0.1 s (docs/paper_notes.md section 1): time constant 1.66 s, ambient 20 degC, T_ss(1 A) = 104.4 degC.
         a_th: thermal pole [1/s], < 0.
         b_th: Joule heating gain R/(c_p m) [degC/(s A^2)], > 0.
         T_amb: ambient air temperature [degC].

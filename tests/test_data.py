@@ -10,7 +10,7 @@ import pytest
 from sma_lab.cli import main
 from sma_lab.data import DATA_DIR, RIG_CSV, load_rig_csv, load_table, write_rig_csv
 
-NITI = Path("/work/shared/datasets/niti-flexinol")
+NITI = Path(__file__).resolve().parents[1] / "data" / "niti-flexinol"
 COLUMNS = "time_s,current_A,temperature_degC,length_mm,stiffness_N_per_m"
 
 
@@ -131,7 +131,6 @@ def test_missing_file_is_a_value_error(tmp_path):
 
 
 # --- load_table ---------------------------------------------------------------------------------
-@pytest.mark.skipif(not NITI.is_dir(), reason="NiTi Flexinol dataset not present")
 @pytest.mark.parametrize("name", ["filtered_data_50MPa.txt", "filtered_data_200MPa.txt"])
 def test_niti_flexinol_files_load(name):
     t = load_table(NITI / name, ["Temperature", "Strain"])

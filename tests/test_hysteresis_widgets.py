@@ -107,7 +107,7 @@ def test_dwell_drift_starts_as_eps_sqrt_k_over_2_and_settles_mid_band():
     assert np.all(d["drift_w"][:, i] <= d["band"][i] / 2)
     # pinned operators do not drift
     assert np.abs(d["drift_w"][:, :10]).max() < 1e-4
-    # NOTES.md section 3: about +0.2 N/m after 3000 steps, far above the one-step bound
+    # docs/paper_notes.md section 3: about +0.2 N/m after 3000 steps, far above the one-step bound
     assert d["drift_y"][-1] == pytest.approx(0.2, abs=0.02)
     assert d["drift_y"][-1] > 10 * d["one_step_bound_w"] * d["p"][i]
     assert d["drift_y"][-1] < d["sqrt_formula_y"][-1]

@@ -1,4 +1,4 @@
-"""The paper's incremental MPC on the SGPI state-space model (NOTES.md section 6), in CasADi.
+"""The paper's incremental MPC on the SGPI state-space model (docs/paper_notes.md section 6), in CasADi.
 
 Decision variables are the input increments du(k..k+Nc-1); the input follows as
 u(k+i) = u(k-1) + sum_{j<=i} du(k+j) and is held after Nc. From the estimate x_hat(k) the

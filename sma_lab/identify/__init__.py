@@ -15,7 +15,7 @@ output y0 and the simulated one, over the parameter vector X = [a0..a3, b0..b3, 
 
 See sma_lab.identify.objective for the two modelling choices every fit makes: the search
 coordinates (transition centres instead of a2, b2) and the fixed rho that removes the scaling
-degeneracy of NOTES.md section 2.
+degeneracy of docs/paper_notes.md section 2.
 """
 
 from .fit import FitResult, HysteresisRegressor, fit, fit_table

@@ -7,7 +7,7 @@ transition by tens of degrees, and most of a box in (a1, a2) puts the transition
 data, where the cost is flat; a box in (a1, Tf) keeps every candidate's transition near the data.
 The fitted parameters are always reported in the paper's coordinates (HysteresisParams).
 
-Scaling degeneracy (NOTES.md section 2). Multiplying (a0, a3, b0, b3, c) by s and (rho, tau) by
+Scaling degeneracy (docs/paper_notes.md section 2). Multiplying (a0, a3, b0, b3, c) by s and (rho, tau) by
 1/s multiplies every operator state by s and every weight by 1/s: the GPI output is unchanged for
 any input. The SGPI output changes only through eps (smax(s a, s b, eps) = s smax(a, b, eps/s)),
 i.e. by a fraction of a N/m for Table 1 and s in [0.5, 2]. The 11 parameters therefore lie on

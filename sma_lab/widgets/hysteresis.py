@@ -155,7 +155,7 @@ def eps_panel(eps: float = 1e-3, n_per_leg: int = 500, params=PAPER.hysteresis, 
 # --- studies ----------------------------------------------------------------------------------
 def dwell_drift(eps: float = 1e-3, T_hold: float = 20.0, n_steps: int = 3000, params=PAPER.hysteresis,
                 n_ops: int = 11) -> dict:
-    """The SGPI's drift away from the GPI while the temperature is held at T_hold (NOTES.md s. 3).
+    """The SGPI's drift away from the GPI while the temperature is held at T_hold (docs/paper_notes.md s. 3).
 
     An operator whose play band [gamma_f - r_i, gamma_l + r_i] is open at T_hold (band > 0) holds
     its state in the GPI; in the SGPI each step nudges it by about eps^2 / (4 d), d its distance

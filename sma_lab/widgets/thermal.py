@@ -7,7 +7,7 @@ Pure functions return the data behind a figure or a table (dicts of arrays and n
   ambient temperature; the Joule and convection terms of dT/dt side by side.
 - discretisation_data / discretisation_panel: forward Euler vs exact zero-order hold against the
   continuous model, for a sampling period Ts; where Euler's pole 1 + a Ts leaves (0, 1).
-- ac_readings: the two readings of the paper's printed a_c (NOTES.md section 1).
+- ac_readings: the two readings of the paper's printed a_c (docs/paper_notes.md section 1).
 - thermal_fit_study: least-squares (a_c, b_c, c_c) from a rig record against the true model.
 
 Units: T [degC], t and Ts [s], current [A], u = I^2 [A^2], rates [degC/s].

@@ -1,0 +1,31 @@
+"""Test-session set-up for the unit tests and the notebook runs (nbmake) alike."""
+
+from __future__ import annotations
+
+import time
+from queue import Empty
+
+import jupyter_client.channels as _channels
+
+_get_msg = _channels.AsyncZMQSocketChannel.get_msg
+
+
+async def _get_msg_in_slices(self, timeout: float | None = None):
+    """Poll the kernel's reply socket in slices of at most 1 s.
+
+    A notebook cell that displays widgets sometimes waits for its execute_reply until the whole
+    cell timeout has passed although the reply had arrived (jupyter/nbclient#312): a zmq wake-up
+    is missed and a single long poll never notices. Polling again each second picks the reply up.
+    The timeout seen by the caller is unchanged.
+    """
+    deadline = None if timeout is None else time.monotonic() + timeout
+    while True:
+        left = 1.0 if deadline is None else max(0.0, min(1.0, deadline - time.monotonic()))
+        try:
+            return await _get_msg(self, timeout=left)
+        except Empty:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise
+
+
+_channels.AsyncZMQSocketChannel.get_msg = _get_msg_in_slices
