@@ -107,8 +107,8 @@ class PaperPlant:
         self.seed, self.I_max = int(seed), float(I_max)
         self.Ts = preset.thermal.Ts
         # the same noise factorisation as sma_lab.estimation.simulate_truth
-        self._Lq = estimation._factor(self.noise.Q)
-        self._Lr = estimation._factor(self.noise.R)
+        self._Lq = estimation.covariance_factor(self.noise.Q)
+        self._Lr = estimation.covariance_factor(self.noise.R)
         self.reset()
 
     def reset(self) -> Reading:

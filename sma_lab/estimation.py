@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from . import paper_results
 from .model import StateSpaceModel
 
 # Q_c = diag(0.1^2, 0.01^2 x 11) (Section 4): std 0.1 degC per step on T, 0.01 on each w_i.
@@ -277,8 +278,8 @@ def simulate_truth(model: StateSpaceModel, u, noise: NoiseSpec, seed=None, x0=No
     x = np.empty((N, nx))
     x[0] = model.initial_state() if x0 is None else model._x(x0)
     # draw all noise up front (factorised once): same seed, same numbers
-    Lq = _factor(noise.Q)
-    Lr = _factor(noise.R)
+    Lq = covariance_factor(noise.Q)
+    Lr = covariance_factor(noise.R)
     omega = rng.standard_normal((N, nx)) @ Lq.T
     nu = rng.standard_normal((N, 2)) @ Lr.T
     for k in range(N - 1):
@@ -288,7 +289,7 @@ def simulate_truth(model: StateSpaceModel, u, noise: NoiseSpec, seed=None, x0=No
                   seed=seed if isinstance(seed, (int, np.integer)) else None)
 
 
-def _factor(C):
+def covariance_factor(C):
     """A matrix L with L L^T = C for a PSD C (eigen-factor: works when C is singular)."""
     vals, vecs = np.linalg.eigh(C)
     return vecs * np.sqrt(np.clip(vals, 0.0, None))
@@ -469,12 +470,11 @@ def consistency_study(model: StateSpaceModel, seeds, r_std: float = 0.5, q_scale
     return {"nees": np.array(nees), "nis": np.array(nis), "t": np.arange(u.size) * model.thermal.Ts}
 
 
-# Section 4, Tables 3 and 4 and the Figure 11 text, for side-by-side display.
-PAPER_TABLE3 = {"T_measured": 0.2499, "T_estimated": 0.1383, "y_measured": 0.2409, "y_estimated": 0.2068}
-PAPER_TABLE4 = {"0.1": {"T": 0.3943, "y": 0.6102, "w_norm": 0.0206},
-                "1": {"T": 0.1383, "y": 0.2068, "w_norm": 0.0115},
-                "10": {"T": 0.2352, "y": 0.2396, "w_norm": 0.0116}}
-PAPER_CONVERGENCE_S = 0.7
+# Section 4, Tables 3 and 4 and the Figure 11 text, for side-by-side display (one copy, in
+# sma_lab.paper_results).
+PAPER_TABLE3 = paper_results.TABLE3
+PAPER_TABLE4 = paper_results.TABLE4
+PAPER_CONVERGENCE_S = paper_results.EKF_CONVERGENCE_S
 
 
 def reproduce_section(out_dir, quick: bool) -> dict:
