@@ -33,8 +33,9 @@ def _cmd_student(args) -> int:
 def _cmd_site(args) -> int:
     from .course import build_site
 
-    pages = build_site(args.src, args.out, names=args.notebook)
-    print(f"built {len(pages)} pages ({sum(pages.values())} figures) into {args.out}/index.html")
+    pages = build_site(args.src, args.out, names=args.notebook, log=lambda m: print(m, flush=True))
+    figures = sum(p["figures"] for p in pages.values())
+    print(f"built {len(pages)} pages ({figures} figures) into {args.out}/index.html")
     return 0
 
 

@@ -138,11 +138,21 @@ def count_figures(html_text: str) -> int:
     return len(re.findall(r"<img[^>]*src=\"data:image/(?:png|jpeg|svg\+xml)", html_text))
 
 
-def build_site(src_dir, out_dir, execute: bool = True, timeout: int = 600, names=None) -> dict:
+def count_image_outputs(nb) -> int:
+    """Image outputs (PNG/JPEG/SVG) of an executed notebook's code cells."""
+    return sum(1 for c in nb["cells"] if c["cell_type"] == "code" for o in c.get("outputs", [])
+               if any(k in o.get("data", {}) for k in ("image/png", "image/jpeg", "image/svg+xml")))
+
+
+def build_site(src_dir, out_dir, execute: bool = True, timeout: int = 600, names=None, log=None) -> dict:
     """Execute the notebooks and write static HTML pages with an index (table of contents).
 
-    Returns {page name: number of figures}. ``names`` limits the build to some notebooks.
+    Returns {page name: {"figures": images in the page, "image_outputs": image outputs of the
+    executed notebook}}; the two agree when every figure made it onto the page. ``names`` limits
+    the build to some notebooks; ``log`` (e.g. print) is told about each page as it is built.
     """
+    import time
+
     import nbformat
     from nbconvert import HTMLExporter
     from nbconvert.preprocessors import ExecutePreprocessor
@@ -156,7 +166,10 @@ def build_site(src_dir, out_dir, execute: bool = True, timeout: int = 600, names
     out_dir.mkdir(parents=True, exist_ok=True)
     exporter = HTMLExporter(template_name="lab")
     pages, toc = {}, []
-    for path in paths:
+    for i, path in enumerate(paths, 1):
+        t0 = time.perf_counter()
+        if log is not None:
+            log(f"[{i}/{len(paths)}] {path.name} ...")
         nb = nbformat.read(path, as_version=4)
         if execute:
             ExecutePreprocessor(timeout=timeout, kernel_name="python3").preprocess(
@@ -164,8 +177,11 @@ def build_site(src_dir, out_dir, execute: bool = True, timeout: int = 600, names
         body, _ = exporter.from_notebook_node(nb)
         page = out_dir / f"{path.stem}.html"
         page.write_text(body, encoding="utf-8")
-        pages[page.name] = count_figures(body)
+        pages[page.name] = {"figures": count_figures(body), "image_outputs": count_image_outputs(nb)}
         toc.append((page.name, _title(nb, path.stem)))
+        if log is not None:
+            took = time.perf_counter() - t0
+            log(f"[{i}/{len(paths)}] {page.name}: {pages[page.name]['figures']} figures, {took:.0f} s")
     items = "\n".join(f'  <li><a href="{html.escape(n)}">{html.escape(t)}</a></li>' for n, t in toc)
     (out_dir / "index.html").write_text(
         "<!doctype html>\n<html><head><meta charset='utf-8'><title>sma-lab course</title></head>\n"

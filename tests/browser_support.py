@@ -43,7 +43,9 @@ def jupyter_lab(root: Path, timeout: float = 90.0):
     proc = subprocess.Popen(
         [str(jupyter), "lab", "--no-browser", "--ip=127.0.0.1", f"--port={port}",
          f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={root}",
-         "--LabApp.expose_app_in_browser=True", *(["--allow-root"] if os.geteuid() == 0 else [])],
+         "--LabApp.expose_app_in_browser=True",
+         f"--LabApp.workspaces_dir={root / '.lab-workspaces'}",  # no tabs left over from other runs
+         *(["--allow-root"] if os.geteuid() == 0 else [])],
         stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
     )
     base = f"http://127.0.0.1:{port}"

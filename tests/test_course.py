@@ -87,9 +87,17 @@ def test_site_pages_have_their_figures_and_a_toc(tmp_path):
     src.mkdir()
     nbformat.write(_toy(), src / "toy.ipynb")
     pages = build_site(src, tmp_path / "site")
-    assert pages == {"toy.html": 1}
+    assert pages == {"toy.html": {"figures": 1, "image_outputs": 1}}
     index = (tmp_path / "site" / "index.html").read_text()
     assert 'href="toy.html"' in index and "Toy" in index
+
+
+def test_course_pages_carry_every_figure(tmp_path):
+    pages = build_site(NOTEBOOKS, tmp_path / "site", names=["00_start_here", "02_gpi_vs_sgpi"])
+    assert set(pages) == {"00_start_here.html", "02_gpi_vs_sgpi.html"}
+    for name, p in pages.items():
+        assert p["image_outputs"] >= 3, name  # every lesson draws, widgets included
+        assert p["figures"] == p["image_outputs"], name
 
 
 @pytest.mark.parametrize("path", ALL, ids=[p.stem for p in ALL])

@@ -20,7 +20,8 @@ class Panel:
     """Controls + a pure compute function + a draw function.
 
     compute(**values) -> data (a dict of arrays/numbers); draw(fig, data) draws it on a fresh
-    matplotlib figure.
+    matplotlib figure; show() displays the controls and the figure, which is redrawn when a
+    control moves.
     ``data`` always holds the result for the controls' current values, so a test can do
     ``panel.controls["eps"].value = 1e-2`` and read ``panel.data``.
     """
@@ -32,7 +33,7 @@ class Panel:
     fig: Any = None
     updates: int = 0
     figsize: tuple = (9, 4)
-    _out: Any = None
+    _handle: Any = None
 
     def __post_init__(self):
         for c in self.controls.values():
@@ -45,33 +46,40 @@ class Panel:
     def update(self) -> dict:
         self.data = self.compute(**self.values())
         self.updates += 1
-        if self._out is not None:
-            self._render()
+        if self._handle is not None:
+            self._handle.update(self.image())
         return self.data
 
     def _on_change(self, _change):
         self.update()
 
-    def _render(self):
-        # Redraw into the Output area: works with the plain inline backend, no ipympl needed.
-        import matplotlib.pyplot as plt
-        from IPython.display import clear_output
+    def image(self):
+        """The figure for the current data as a PNG image (IPython.display.Image)."""
+        import io
 
-        with self._out:
-            clear_output(wait=True)
-            self.fig = plt.figure(figsize=self.figsize)
+        import matplotlib.pyplot as plt
+        from IPython.display import Image
+
+        self.fig = plt.figure(figsize=self.figsize)
+        try:
             if self.draw is not None:
                 self.draw(self.fig, self.data)
-            plt.show()
+            buf = io.BytesIO()
+            self.fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+        finally:
             plt.close(self.fig)
+        return Image(data=buf.getvalue(), format="png")
 
     def show(self, figsize=(9, 4)) -> None:
-        """Display the controls above the figure (in a notebook)."""
+        """Display the controls, then the figure (in a notebook).
+
+        The figure is an ordinary image output updated in place through a display handle: it
+        works with the plain inline backend, and a static copy of the notebook (nbconvert, the
+        course site) keeps the figure of the initial values.
+        """
         import ipywidgets as w
         from IPython.display import display
 
         self.figsize = figsize
-        self._out = w.Output()
-        self._render()
-        box = w.VBox([w.HBox(list(self.controls.values())), self._out])
-        display(box)
+        display(w.HBox(list(self.controls.values())))
+        self._handle = display(self.image(), display_id=True)
