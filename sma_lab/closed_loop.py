@@ -325,16 +325,20 @@ def paper_setup(noise: estimation.NoiseSpec | None = None, seed: int = 0) -> Set
 
 
 @lru_cache(maxsize=4)
-def _rig_identified(seed: int):
+def _rig_identified(seed: int, Ts: float = 0.1):
+    """The controllers' model from the rig's identification run (recorded at 0.01 s, as the
+    data file): thermal part by an output-error fit through the thermocouple's datasheet lag
+    (one-step least squares reads that lag as a slower, hotter spring: notebook 01), resampled to
+    the control period Ts; SGPI by sma_lab.identify (PSO + refinement)."""
     from . import identify, rig, thermal
 
-    rec = rig.identification_experiment(seed=seed)
-    u = rec.current_A**2
-    th = thermal.fit(rec.temperature_degC, u, rec.Ts)
+    rec = rig.identification_experiment(seed=seed, Ts=0.01)
+    th = thermal.fit_output_error(rec.temperature_degC, rec.current_A**2, rec.Ts,
+                                  sensor_lag_s=rig.DEFAULT_RIG.tc_lag)
     hy = identify.fit(rec.temperature_degC, rec.stiffness_N_per_m, "sgpi", seed=seed)
-    preset = Preset(thermal=th.params, hysteresis=hy.params, n_ops=hy.n_ops, eps=hy.eps,
-                    T0=float(rec.temperature_degC[0]),
-                    source=f"identified from sma_lab.rig.identification_experiment(seed={seed})")
+    preset = Preset(thermal=thermal.resample(th.params, Ts), hysteresis=hy.params, n_ops=hy.n_ops,
+                    eps=hy.eps, T0=float(rec.temperature_degC[0]),
+                    source=f"identified from sma_lab.rig.identification_experiment(seed={seed}, Ts=0.01)")
     return preset, th.rmse, hy.metrics["rmse"]
 
 

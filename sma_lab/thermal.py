@@ -144,3 +144,49 @@ def fit(T, u, Ts: float) -> ThermalFit:
     resid = T[1:] - A @ coef
     return ThermalFit(ThermalParams(Ts=Ts, a_c=coef[0], b_c=coef[1], c_c=coef[2]),
                       float(np.sqrt(np.mean(resid**2))), int(T.size))
+
+
+def fit_output_error(T, u, Ts: float, sensor_lag_s: float = 0.0) -> ThermalFit:
+    """(a_c, b_c, c_c) that make the *simulated* sensor reading match the record.
+
+    One-step least squares (fit) explains each sample from the previous *measured* one; behind a
+    sensor with a first-order lag that regression is biased (the lag reads as a slower spring). An
+    output-error fit simulates the spring from the first sample, passes it through the sensor's
+    known lag (time constant sensor_lag_s [s], from its datasheet; 0 for none) and minimises the
+    simulated-minus-measured error. Starts from the least-squares answer. rmse is that output
+    error [degC].
+    """
+    from scipy.optimize import least_squares
+
+    if not (np.isfinite(sensor_lag_s) and sensor_lag_s >= 0):
+        raise ValueError(f"sensor_lag_s must be a finite number >= 0, got {sensor_lag_s!r}")
+    start = fit(T, u, Ts).params  # also validates T, u
+    T = np.asarray(T, dtype=float)
+    u = np.asarray(u, dtype=float)
+    alpha = float(np.exp(-Ts / sensor_lag_s)) if sensor_lag_s > 0 else 0.0
+
+    def reading(x):
+        a_c, b_c, c_c = x
+        Ts_, Tm = T[0], T[0]
+        out = np.empty_like(T)
+        out[0] = Tm
+        for k in range(T.size - 1):
+            Ts_ = a_c * Ts_ + b_c * u[k] + c_c
+            Tm = alpha * Tm + (1 - alpha) * Ts_
+            out[k + 1] = Tm
+        return out
+
+    sol = least_squares(lambda x: reading(x) - T, [start.a_c, start.b_c, start.c_c],
+                        bounds=([1e-6, 1e-9, -np.inf], [1 - 1e-9, np.inf, np.inf]))
+    resid = reading(sol.x) - T
+    return ThermalFit(ThermalParams(Ts=Ts, a_c=sol.x[0], b_c=sol.x[1], c_c=sol.x[2]),
+                      float(np.sqrt(np.mean(resid**2))), int(T.size))
+
+
+def resample(p: ThermalParams, Ts: float) -> ThermalParams:
+    """The same continuous model at another sampling period, reading p as an exact (ZOH)
+    discretisation: a = ln(a_c)/Ts, then discretised again by ZOH at the new Ts [s]."""
+    a = float(np.log(p.a_c)) / p.Ts
+    g = (p.a_c - 1.0) / a  # ZOH input gain factor at the old Ts
+    d = ContinuousThermal(a=a, b=p.b_c / g, c=p.c_c / g).discretize(Ts, "zoh")
+    return ThermalParams(Ts=Ts, a_c=d.a_c, b_c=d.b_c, c_c=d.c_c)

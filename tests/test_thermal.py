@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sma_lab import thermal
-from sma_lab.params import PAPER
+from sma_lab.params import PAPER, ThermalParams
 
 CT = thermal.ContinuousThermal.from_discrete(PAPER.thermal)
 
@@ -121,3 +121,32 @@ def test_model_and_discretisation_reject_bad_inputs():
         thermal.simulate(PAPER.thermal, np.ones((2, 2)), 20.0)
     with pytest.raises(ValueError, match="NaN"):
         thermal.simulate(PAPER.thermal, [1.0, np.inf], 20.0)
+
+
+def test_resample_keeps_the_continuous_model():
+    from sma_lab.thermal import ContinuousThermal, resample
+
+    ct = ContinuousThermal(a=-0.6, b=50.0, c=12.0)
+    d = ct.discretize(0.01, "zoh")
+    p01 = ThermalParams(Ts=0.01, a_c=d.a_c, b_c=d.b_c, c_c=d.c_c)
+    p1 = resample(p01, 0.1)
+    ref = ct.discretize(0.1, "zoh")
+    assert (p1.a_c, p1.b_c, p1.c_c) == pytest.approx((ref.a_c, ref.b_c, ref.c_c), rel=1e-12)
+    assert p1.steady_state(1.0) == pytest.approx(p01.steady_state(1.0), rel=1e-12)
+
+
+def test_output_error_fit_sees_through_the_thermocouple_lag():
+    from sma_lab.rig import DEFAULT_RIG, identification_experiment
+    from sma_lab.thermal import fit_output_error
+
+    rec = identification_experiment(seed=3, Ts=0.01)
+    u = rec.current_A**2
+    tau_true = -1.0 / DEFAULT_RIG.thermal_model().a
+    tau = lambda p: -p.Ts / np.log(p.a_c)
+    ls = thermal.fit(rec.temperature_degC, u, rec.Ts).params
+    oe = fit_output_error(rec.temperature_degC, u, rec.Ts, sensor_lag_s=DEFAULT_RIG.tc_lag).params
+    assert abs(tau(ls) - tau_true) > 0.3 * tau_true  # one-step least squares: biased by the lag
+    assert tau(oe) == pytest.approx(tau_true, rel=0.03)
+    assert oe.T_amb == pytest.approx(DEFAULT_RIG.T_amb, abs=0.5)
+    with pytest.raises(ValueError, match="sensor_lag_s"):
+        fit_output_error(rec.temperature_degC, u, rec.Ts, sensor_lag_s=-1.0)
