@@ -22,14 +22,26 @@ SCHEMA_VERSION = 1
 HYSTERESIS_NAMES = ("a0", "a1", "a2", "a3", "b0", "b1", "b2", "b3", "rho", "tau", "c")
 
 
+def check_number(name: str, v, positive: bool = False, nonneg: bool = False) -> float:
+    """v as a float, or ValueError naming the parameter: not a number (bools and strings are
+    not), NaN or inf, or (with positive / nonneg) out of range. The one check every validated
+    dataclass of the package uses."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{name} must be a number, got {v!r}")
+    x = float(v)
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be finite, got {v!r}")
+    if positive and x <= 0:
+        raise ValueError(f"{name} must be > 0, got {v!r}")
+    if nonneg and x < 0:
+        raise ValueError(f"{name} must be >= 0, got {v!r}")
+    return x
+
+
 def _check_finite(obj) -> None:
     for f in fields(obj):
-        v = getattr(obj, f.name)
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
-            raise ValueError(f"{type(obj).__name__}.{f.name} must be a number, got {v!r}")
-        if not math.isfinite(float(v)):
-            raise ValueError(f"{type(obj).__name__}.{f.name} must be finite, got {v!r}")
-        object.__setattr__(obj, f.name, float(v) if f.type in ("float", float) else v)
+        x = check_number(f"{type(obj).__name__}.{f.name}", getattr(obj, f.name))
+        object.__setattr__(obj, f.name, x)
 
 
 def _positive(obj, name: str) -> None:

@@ -30,7 +30,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from . import thermal
-from .params import PAPER
+from .params import PAPER, check_number
 
 _PAPER_CT = thermal.ContinuousThermal.from_discrete(PAPER.thermal)
 
@@ -112,11 +112,7 @@ class RigParams:
             v = getattr(self, f.name)
             if v is None and f.name in ("C_A", "C_M"):
                 continue
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                raise ValueError(f"RigParams.{f.name} must be a number, got {v!r}")
-            if not math.isfinite(float(v)):
-                raise ValueError(f"RigParams.{f.name} must be finite, got {v!r}")
-            object.__setattr__(self, f.name, float(v))
+            object.__setattr__(self, f.name, check_number(f"RigParams.{f.name}", v))
         if self.a_th >= 0:
             raise ValueError(f"RigParams.a_th must be < 0 (heat is lost to the air), got {self.a_th!r}")
         for name in ("b_th", "I_max", "d_wire", "D_coil", "n_coils", "G_A", "G_M", "l_s0", "m_load", "g"):

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..hysteresis import SGPI
-from ..params import Preset, ThermalParams
+from ..params import Preset, ThermalParams, check_number
 from .pid import PID, PIDGains
 
 
@@ -96,9 +96,7 @@ class MRACSettings:
 
     def __post_init__(self):
         for name in ("tau_m", "gamma", "dead_zone", "projection", "u_min", "u_max", "T_scale"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"MRACSettings.{name} must be a finite number, got {v!r}")
+            check_number(f"MRACSettings.{name}", getattr(self, name))
         if self.tau_m <= 0 or self.T_scale <= 0:
             raise ValueError("MRACSettings.tau_m and T_scale must be > 0")
         if not 0 < self.gamma < 2:

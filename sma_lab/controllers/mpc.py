@@ -34,6 +34,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..model import StateSpaceModel
+from ..params import check_number
 
 
 @dataclass(frozen=True)
@@ -209,11 +210,7 @@ class _Base:
         x_hat = np.asarray(x_hat, dtype=float)
         if x_hat.shape != (self.model.nx,) or not np.all(np.isfinite(x_hat)):
             raise ValueError(f"x_hat must be a finite vector of shape ({self.model.nx},)")
-        for name, v in (("u_prev", u_prev), ("y_ref", y_ref)):
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-                    or not math.isfinite(v):
-                raise ValueError(f"{name} must be a finite number, got {v!r}")
-        return np.r_[x_hat, float(u_prev), float(y_ref)]
+        return np.r_[x_hat, check_number("u_prev", u_prev), check_number("y_ref", y_ref)]
 
     def _shifted(self):
         """The previous plan moved one sample ahead (last increment 0), slack reset to 0."""

@@ -24,19 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-def _finite(name: str, v, positive: bool = False, nonneg: bool = False) -> float:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {v!r}") from None
-    if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite, got {v!r}")
-    if positive and x <= 0:
-        raise ValueError(f"{name} must be > 0, got {v!r}")
-    if nonneg and x < 0:
-        raise ValueError(f"{name} must be >= 0, got {v!r}")
-    return x
+from ..params import check_number
 
 
 @dataclass(frozen=True)
@@ -50,13 +38,13 @@ class PIDGains:
     N: float = 10.0
 
     def __post_init__(self):
-        object.__setattr__(self, "Kp", _finite("PIDGains.Kp", self.Kp))
+        object.__setattr__(self, "Kp", check_number("PIDGains.Kp", self.Kp))
         ti = float(self.Ti)
         if math.isnan(ti) or ti <= 0:
             raise ValueError(f"PIDGains.Ti must be > 0 (inf for no integral action), got {self.Ti!r}")
         object.__setattr__(self, "Ti", ti)
-        object.__setattr__(self, "Td", _finite("PIDGains.Td", self.Td, nonneg=True))
-        object.__setattr__(self, "N", _finite("PIDGains.N", self.N, positive=True))
+        object.__setattr__(self, "Td", check_number("PIDGains.Td", self.Td, nonneg=True))
+        object.__setattr__(self, "N", check_number("PIDGains.N", self.N, positive=True))
 
     def scaled(self, kp: float = 1.0, ti: float = 1.0, td: float = 1.0) -> PIDGains:
         """Gains with Kp, Ti and Td multiplied by the given factors (a fine-tune)."""
@@ -85,12 +73,12 @@ class PID:
         if not isinstance(gains, PIDGains):
             raise ValueError("gains must be a PIDGains")
         self.gains = gains
-        self.Ts = _finite("Ts", Ts, positive=True)
+        self.Ts = check_number("Ts", Ts, positive=True)
         lo, hi = float(out_min), float(out_max)
         if math.isnan(lo) or math.isnan(hi) or lo >= hi:
             raise ValueError(f"need out_min < out_max, got out_min={out_min!r}, out_max={out_max!r}")
         self.out_min, self.out_max = lo, hi
-        self.bias = _finite("bias", bias)
+        self.bias = check_number("bias", bias)
         self.reset()
 
     def reset(self):
@@ -136,8 +124,8 @@ ZN_RULES = {
 
 def ziegler_nichols(Ku: float, Pu: float, rule: str = "classic", N: float = 10.0) -> PIDGains:
     """PID gains from the ultimate gain Ku and period Pu [s] (ZN_RULES)."""
-    Ku = _finite("Ku", Ku, positive=True)
-    Pu = _finite("Pu", Pu, positive=True)
+    Ku = check_number("Ku", Ku, positive=True)
+    Pu = check_number("Pu", Pu, positive=True)
     if rule not in ZN_RULES:
         raise ValueError(f"rule must be one of {sorted(ZN_RULES)}, got {rule!r}")
     kp, ti, td = ZN_RULES[rule]
@@ -170,7 +158,8 @@ def relay_experiment(plant, y_set: float, u_bias: float, d: float, h: float = 1.
     output oscillates around; h [N/m]: relay hysteresis, a few noise standard deviations so
     noise cannot chatter it. The first ``settle`` seconds are discarded.
     """
-    u_bias, d, h = _finite("u_bias", u_bias), _finite("d", d, positive=True), _finite("h", h, nonneg=True)
+    u_bias = check_number("u_bias", u_bias)
+    d, h = check_number("d", d, positive=True), check_number("h", h, nonneg=True)
     if not (0 <= u_bias - d and u_bias + d <= 1):
         raise ValueError(f"relay output u_bias +- d must lie in [0, 1], got {u_bias} +- {d}")
     plant.reset()
