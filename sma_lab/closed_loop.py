@@ -238,10 +238,10 @@ def run(controller, plant, scenario: Scenario | None = None) -> LoopRecord:
         cols["T_meas"][k], cols["y_meas"][k] = reading.T_meas, reading.y_meas
         u, extra = controller(reading.T_meas, reading.y_meas, y_ref[k])
         u = min(max(float(u), 0.0), 1.0)
-        cols["u"][k], cols["current_A"][k] = u, math.sqrt(u)
         for key, v in extra.items():
             info.setdefault(key, []).append(v)
         reading = plant.step(math.sqrt(u))
+        cols["u"][k], cols["current_A"][k] = u, reading.current_A  # what the supply delivered
     wall = time.perf_counter() - t0
     return LoopRecord(getattr(controller, "name", type(controller).__name__), t, y_ref, **cols,
                       info={k: np.asarray(v) for k, v in info.items()}, wall_s=wall)

@@ -262,7 +262,7 @@ class Record:
         return self.x[:, 1:]
 
 
-def simulate_truth(model: StateSpaceModel, u, noise: NoiseSpec, seed=None, x0=None) -> Record:
+def simulate_truth(model: StateSpaceModel, u, noise: NoiseSpec, seed=0, x0=None) -> Record:
     """The paper-mode plant: the SGPI state-space model driven by u with process noise
     omega ~ N(0, Q) and measurement noise nu ~ N(0, R). seed: int or numpy Generator.
     x0 defaults to model.initial_state() (T0 = 20 degC, virgin operators)."""

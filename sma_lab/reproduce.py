@@ -92,6 +92,12 @@ def reproduce(out, quick: bool = False, sections=None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     results = {"sma_lab_version": __version__, "quick": bool(quick)}
     timings = {}
+    previous = out / "results.json"
+    if sections is not None and previous.exists():
+        # a partial run updates its own sections and keeps the others of an earlier run
+        old = json.loads(previous.read_text(encoding="utf-8"))
+        results.update({k: v for k, v in old.items() if k in SECTIONS and k not in sections})
+        timings.update({k: v for k, v in old.get("timings_s", {}).items() if k not in sections})
     for name, fn in SECTIONS.items():
         if sections is not None and name not in sections:
             continue

@@ -415,14 +415,12 @@ def identification_experiment(params: RigParams = DEFAULT_RIG, seed=0, I: float 
     """
     if not isinstance(params, RigParams):
         raise ValueError(f"params must be a RigParams, got {type(params).__name__}")
-    for name, v in (("I", I), ("t_max", t_max), ("rest_s", rest_s), ("cool_margin", cool_margin)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f"{name} must be a finite number, got {v!r}")
+    I = check_number("I", I)
     if not 0 < I <= params.I_max:
         raise ValueError(f"I must lie in (0, I_max = {params.I_max:g}] A, got {I!r}")
-    if rest_s < 0 or cool_margin <= 0 or t_max <= 0:
-        raise ValueError(f"need rest_s >= 0, cool_margin > 0 and t_max > 0, got {rest_s!r}, "
-                         f"{cool_margin!r}, {t_max!r}")
+    t_max, cool_margin = check_number("t_max", t_max, positive=True), check_number(
+        "cool_margin", cool_margin, positive=True)
+    rest_s = check_number("rest_s", rest_s, nonneg=True)
     if isinstance(decimate, bool) or not isinstance(decimate, (int, np.integer)) or decimate < 1:
         raise ValueError(f"decimate must be an integer >= 1, got {decimate!r}")
     A_f = params.transformation_temperatures()["A_f"]

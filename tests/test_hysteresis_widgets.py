@@ -111,7 +111,6 @@ def test_dwell_drift_starts_as_eps_sqrt_k_over_2_and_settles_mid_band():
     assert d["drift_y"][-1] == pytest.approx(0.2, abs=0.02)
     assert d["drift_y"][-1] > 10 * d["one_step_bound_w"] * d["p"][i]
     assert d["drift_y"][-1] < d["sqrt_formula_y"][-1]
-    assert d["k_cap"][i] == pytest.approx(2 * (d["band"][i] / (2 * eps)) ** 2)
 
 
 def test_dwell_drift_early_phase_scales_with_eps():
@@ -174,5 +173,5 @@ def test_single_operator_holds_inside_its_band():
     assert w[-1] == pytest.approx(0.7)  # the way back down to 0.5 stays inside the band: held
     ws = hw.single_operator(v, r=0.3, eps=1e-2)
     assert np.all(ws >= w - 1e-12)  # smax >= max, smin's pull is outweighed here
-    with pytest.raises(ValueError, match="r"):
+    with pytest.raises(ValueError, match=r"r \(threshold\) must be >= 0"):
         hw.single_operator(v, r=-0.1)

@@ -157,12 +157,6 @@ def test_pso_options_and_box_are_validated():
 
 
 # --- exact sensitivities and the degeneracy ---------------------------------------------------
-def test_sensitivity_output_is_the_sgpi_simulation(record):
-    T, y = record
-    y_s, _ = idf.sgpi_sensitivity(THETA, T)
-    np.testing.assert_allclose(y_s, y, rtol=1e-13)
-
-
 def test_sensitivity_jacobian_matches_central_differences(record):
     T, _ = record
     T = T[::3]

@@ -50,3 +50,11 @@ def test_report_puts_the_paper_beside_the_kit(tmp_path):
     assert "the formulas" in page  # with its one-line reason
     assert "<img src='model_operators.png'" in page
     assert "Section 'ekf' was not part of this run" in page
+
+
+def test_a_partial_run_keeps_the_other_sections(tmp_path):
+    (tmp_path / "results.json").write_text(json.dumps({"ekf": {"seeds": 3}, "timings_s": {"ekf": 1.0}}))
+    assert main(["reproduce", "--out", str(tmp_path), "--quick", "--section", "model"]) == 0
+    res = json.loads((tmp_path / "results.json").read_text())
+    assert res["ekf"] == {"seeds": 3} and "model" in res
+    assert set(res["timings_s"]) == {"ekf", "model"}

@@ -95,14 +95,13 @@ class MRACSettings:
     T_scale: float = 100.0
 
     def __post_init__(self):
-        for name in ("tau_m", "gamma", "dead_zone", "projection", "u_min", "u_max", "T_scale"):
+        for name in ("gamma", "u_min", "u_max"):
             check_number(f"MRACSettings.{name}", getattr(self, name))
-        if self.tau_m <= 0 or self.T_scale <= 0:
-            raise ValueError("MRACSettings.tau_m and T_scale must be > 0")
+        for name in ("tau_m", "T_scale", "projection"):
+            check_number(f"MRACSettings.{name}", getattr(self, name), positive=True)
+        check_number("MRACSettings.dead_zone", self.dead_zone, nonneg=True)
         if not 0 < self.gamma < 2:
             raise ValueError(f"MRACSettings.gamma must lie in (0, 2) (Lyapunov decrease), got {self.gamma}")
-        if self.dead_zone < 0 or self.projection <= 0:
-            raise ValueError("MRACSettings.dead_zone must be >= 0 and projection > 0")
         if not 0 <= self.u_min < self.u_max:
             raise ValueError(f"MRACSettings: need 0 <= u_min < u_max, got {self.u_min}, {self.u_max}")
 

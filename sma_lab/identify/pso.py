@@ -85,7 +85,7 @@ def _keep_inside(x, v, low, high, boundary):
     return np.clip(x, low, high), v  # clip: a second wall within one step (v_max <= width)
 
 
-def pso(fun, low, high, options: PSOOptions | None = None, seed=None, x0=None) -> PSOResult:
+def pso(fun, low, high, options: PSOOptions | None = None, seed=0, x0=None) -> PSOResult:
     """Minimise fun over the box [low, high] with a global-best particle swarm.
 
     fun maps positions (P, d) to costs (P,) in one call (the swarm is evaluated as a batch).
