@@ -44,17 +44,14 @@ def _operator_figure(path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .hysteresis import play_step
     from .plotting import savefig
+    from .widgets.hysteresis import single_operator
 
     v = np.concatenate([np.linspace(-1, 1, 400), np.linspace(1, -1, 400)])
     fig, ax = plt.subplots(figsize=(5, 4))
     for eps, style in [(None, "k-"), (0.05, "--"), (0.2, ":")]:
-        w, ws = 0.0, []
-        for vk in v:
-            w = play_step(vk, vk, 0.3, w, eps)
-            ws.append(w)
-        ax.plot(v, ws, style, label="play (max/min)" if eps is None else f"smoothed, eps={eps}")
+        label = "play (max/min)" if eps is None else f"smoothed, eps={eps}"
+        ax.plot(v, single_operator(v, r=0.3, eps=eps), style, label=label)
     ax.set(xlabel="envelope input v", ylabel="operator state w", title="Play operator, r = 0.3")
     ax.legend()
     savefig(fig, path)

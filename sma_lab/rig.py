@@ -325,7 +325,7 @@ class Rig:
             self._T_tc = T1
         else:
             lam, a = 1.0 / lag, self._model.a
-            T_ss = -(self._model.b * u + self._model.c) / a
+            T_ss = self._model.steady_state(u)
             decay = math.exp(-lam * Ts)
             self._T_tc = (T_ss + (self._T_tc - T_ss) * decay
                           + (T0 - T_ss) * lam * decay * _lag_gain(a + lam, Ts))

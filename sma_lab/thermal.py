@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .metrics import rmse
 from .params import ThermalParams
 
 
@@ -56,6 +57,10 @@ class ContinuousThermal:
     def derivative(self, T, u):
         """dT/dt [degC/s]."""
         return self.a * T + self.b * u + self.c
+
+    def steady_state(self, u):
+        """Equilibrium temperature for a constant input u = I^2 [degC] (dT/dt = 0)."""
+        return -(self.b * u + self.c) / self.a
 
     def discretize(self, Ts: float, method: str = "euler") -> DiscreteThermal:
         """Discrete (a_c, b_c, c_c) for sampling period Ts [s]; method 'euler' or 'zoh'."""
@@ -141,9 +146,8 @@ def fit(T, u, Ts: float) -> ThermalFit:
     if np.linalg.matrix_rank(A) < 3:
         raise ValueError("the record does not excite the model: need varying input and temperature")
     coef, *_ = np.linalg.lstsq(A, T[1:], rcond=None)
-    resid = T[1:] - A @ coef
     return ThermalFit(ThermalParams(Ts=Ts, a_c=coef[0], b_c=coef[1], c_c=coef[2]),
-                      float(np.sqrt(np.mean(resid**2))), int(T.size))
+                      rmse(T[1:], A @ coef), int(T.size))
 
 
 def fit_output_error(T, u, Ts: float, sensor_lag_s: float = 0.0) -> ThermalFit:
@@ -178,9 +182,8 @@ def fit_output_error(T, u, Ts: float, sensor_lag_s: float = 0.0) -> ThermalFit:
 
     sol = least_squares(lambda x: reading(x) - T, [start.a_c, start.b_c, start.c_c],
                         bounds=([1e-6, 1e-9, -np.inf], [1 - 1e-9, np.inf, np.inf]))
-    resid = reading(sol.x) - T
     return ThermalFit(ThermalParams(Ts=Ts, a_c=sol.x[0], b_c=sol.x[1], c_c=sol.x[2]),
-                      float(np.sqrt(np.mean(resid**2))), int(T.size))
+                      rmse(T, reading(sol.x)), int(T.size))
 
 
 def resample(p: ThermalParams, Ts: float) -> ThermalParams:

@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from .. import thermal
+from ..metrics import rmse
 from ..params import PAPER, ThermalParams
 from . import Panel
 
@@ -77,7 +78,7 @@ def heating_cooling_data(current_A: float = 1.0, T_amb: float = 20.0, t_on: floa
     return {
         "t": t, "T": T, "u": u_full, "current_A": current_A, "T_amb": T_amb, "t_on": t_on,
         "joule_rate": m.b * u_full, "convection_rate": m.a * (T - T_amb),
-        "T_ss": float(-(m.b * current_A**2 + m.c) / m.a), "tau": float(-1.0 / m.a),
+        "T_ss": float(m.steady_state(current_A**2)), "tau": float(-1.0 / m.a),
         "T_off": float(np.interp(t_on, t, T)),
     }
 
@@ -143,7 +144,7 @@ def discretisation_data(Ts: float = 0.1, current_A: float = 1.0, t_on: float = 1
         "max_err_euler": float(np.max(np.abs(T_euler - T_exact_k))),
         "max_err_zoh": float(np.max(np.abs(T_zoh - T_exact_k))),
         "Ts_oscillation": -1.0 / model.a, "Ts_divergence": -2.0 / model.a,
-        "T_amb": T0, "T_ss": float(-(model.b * current_A**2 + model.c) / model.a), "a": model.a,
+        "T_amb": T0, "T_ss": float(model.steady_state(current_A**2)), "a": model.a,
     }
 
 
@@ -220,5 +221,5 @@ def thermal_fit_study(record, true_model: thermal.ContinuousThermal) -> dict:
         "fitted": discrete_summary(f.params.a_c, f.params.b_c, f.params.c_c, Ts),
         "truth": discrete_summary(truth.a_c, truth.b_c, truth.c_c, Ts),
         "t": record.time_s, "T_meas": T, "T_sim": sim,
-        "free_run_rmse": float(np.sqrt(np.mean((sim - T) ** 2))),
+        "free_run_rmse": rmse(T, sim),
     }
