@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..hysteresis import GPI, SGPI, play_step, thresholds, triangle_loop, weights
-from ..params import PAPER, check_eps, check_n_ops
+from ..params import PAPER, check_eps, check_n_ops, check_number
 from . import Panel
 
 EPS_MIN, EPS_MAX = 1e-5, 1e-1  # range of the eps slider
@@ -26,13 +26,6 @@ def _positive_int(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     return int(value)
-
-
-def _finite(value, name: str) -> float:
-    v = float(value)
-    if not np.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
 
 
 # --- inputs -----------------------------------------------------------------------------------
@@ -64,7 +57,7 @@ def single_operator(v, r: float, eps: float | None = None, w0: float = 0.0) -> n
     v = np.asarray(v, dtype=float)
     if v.ndim != 1 or not np.all(np.isfinite(v)):
         raise ValueError("v must be a 1-D sequence of finite numbers")
-    r = _finite(r, "r")
+    r = check_number("r", r)
     if r < 0:
         raise ValueError(f"r (threshold) must be >= 0, got {r!r}")
     eps = None if eps is None else check_eps(eps)
@@ -86,7 +79,7 @@ def eps_loop_data(eps: float = 1e-3, n_per_leg: int = 500, params=PAPER.hysteres
     """
     eps = check_eps(eps)
     n_per_leg = _positive_int(n_per_leg, "n_per_leg")
-    T = triangle_loop(_finite(T_low, "T_low"), _finite(T_high, "T_high"), n_per_leg)
+    T = triangle_loop(check_number("T_low", T_low), check_number("T_high", T_high), n_per_leg)
     sgpi, gpi = SGPI(params, n_ops, eps), GPI(params, n_ops)
     y_sgpi, w = sgpi.simulate(T, return_states=True)
     y_gpi = gpi.simulate(T)
@@ -170,7 +163,7 @@ def dwell_drift(eps: float = 1e-3, T_hold: float = 20.0, n_steps: int = 3000, pa
     """
     eps = check_eps(eps)
     n_steps = _positive_int(n_steps, "n_steps")
-    T_hold = _finite(T_hold, "T_hold")
+    T_hold = check_number("T_hold", T_hold)
     T = np.full(n_steps + 1, T_hold)
     sgpi, gpi = SGPI(params, n_ops, eps), GPI(params, n_ops)
     ys, ws = sgpi.simulate(T, return_states=True)
@@ -244,7 +237,7 @@ def threshold_readings(params=PAPER.hysteresis, n_ops: int = 11, T0: float = 20.
     """
     n_ops = check_n_ops(n_ops)
     model = GPI(params, n_ops)
-    gf, gl = model.envelopes(_finite(T0, "T0"))
+    gf, gl = model.envelopes(check_number("T0", T0))
     c, rho, tau = model.theta[10], model.theta[8], model.theta[9]
     printed = np.asarray(PAPER_W0[:n_ops]) if n_ops <= len(PAPER_W0) else None
     out = {"T0": float(T0), "printed_w0": printed}
