@@ -2,10 +2,11 @@
 
 Same objective (eq. 17 for the SGPI on the rig's identification record, rho fixed, search
 coordinates and bounds of sma_lab.identify), same evaluation budget, same seeds, side by side in
-one process. The two PSOs run the same coefficients, velocity clamp and reflecting walls, so they
-differ only in their random streams (and implementation); differential evolution uses a population
-of the same size. Reports per optimiser and budget the final cost (median and all seeds), wall
-time and evaluations per second; then the gradient refinement (exact Jacobian vs finite differences)
+one process. The two PSOs run the same coefficients, velocity clamp and reflecting walls; ours adds
+its differential moves (PSOOptions.de_rate), and the same swarm without them is run beside as an
+ablation (reported, not ranked). Differential evolution uses a population of the same size.
+Reports per optimiser and budget the final cost (median and all seeds), wall time, time outside
+the objective and evaluations per second; then the gradient refinement (exact Jacobian vs finite differences)
 from each PSO result, and the whole rig identification (PSO + refinement) as `sma_lab.identify.fit`
 runs it. pyswarms seeds through numpy's global RNG (its only option); it is skipped, and says
 so, when not installed (it is in the `bench` extra).
@@ -37,6 +38,11 @@ def _ours(obj, low, high, P, iters, seed):
     return r.cost, r.x
 
 
+def _ours_plain(obj, low, high, P, iters, seed):
+    r = idf.pso(obj, low, high, idf.PSOOptions(n_particles=P, iters=iters, de_rate=0.0), seed=seed)
+    return r.cost, r.x
+
+
 def _pyswarms(obj, low, high, P, iters, seed):
     import pyswarms as ps
 
@@ -59,30 +65,65 @@ def _de(obj, low, high, P, iters, seed):
     return float(r.fun), r.x
 
 
+ABLATION = "sma_lab_pso_without_differential_moves"  # run and reported, not ranked
+
+
+class _Timed:
+    """The objective, counting evaluations and the seconds spent inside it."""
+
+    def __init__(self, obj):
+        self.obj, self.n_evals, self.seconds = obj, 0, 0.0
+
+    def __call__(self, Z):
+        t0 = time.perf_counter()
+        out = self.obj(Z)
+        self.seconds += time.perf_counter() - t0
+        self.n_evals += 1 if np.ndim(Z) == 1 else len(Z)
+        return out
+
+
 def _compare(obj, low, high, P, iters, seeds) -> tuple[dict, dict]:
-    """The three optimisers at one budget: per-method summary, and our PSO's end points."""
-    methods = {"sma_lab_pso": _ours, "pyswarms_GlobalBestPSO": _pyswarms, "scipy_differential_evolution": _de}
+    """The three optimisers at one budget: per-method summary, and our PSO's end points.
+
+    The methods take turns seed by seed (not method by method), so a slow spell of the shared
+    machine falls on all of them alike. Besides the wall time, the seconds each spends outside
+    the objective (its own bookkeeping) are reported: at equal budgets the objective dominates.
+    """
+    methods = {"sma_lab_pso": _ours, "pyswarms_GlobalBestPSO": _pyswarms, "scipy_differential_evolution": _de,
+               ABLATION: _ours_plain}
     res, pso_x = {"n_particles": P, "iters": iters, "budget_evals": P * (iters + 1), "optimisers": {}}, {}
-    for name, fn in methods.items():
-        costs, walls, evals = [], [], []
-        try:
-            for s in seeds:
-                obj.n_evals = 0
-                t0 = time.perf_counter()
-                c, x = fn(obj, low, high, P, iters, s)
-                walls.append(time.perf_counter() - t0)
-                costs.append(c)
-                evals.append(obj.n_evals)
-                if name == "sma_lab_pso":
-                    pso_x[s] = x
-        except ImportError as e:
-            res["optimisers"][name] = {"skipped": f"not installed: {e}"}
+    runs = {name: {"costs": [], "walls": [], "evals": [], "overhead": []} for name in methods}
+    skipped = {}
+    for s in seeds:
+        for name, fn in methods.items():
+            if name in skipped:
+                continue
+            timed = _Timed(obj)
+            t0 = time.perf_counter()
+            try:
+                c, x = fn(timed, low, high, P, iters, s)
+            except ImportError as e:
+                skipped[name] = f"not installed: {e}"
+                continue
+            wall = time.perf_counter() - t0
+            r = runs[name]
+            r["costs"].append(c)
+            r["walls"].append(wall)
+            r["evals"].append(timed.n_evals)
+            r["overhead"].append(wall - timed.seconds)
+            if name == "sma_lab_pso":
+                pso_x[s] = x
+    for name in methods:
+        if name in skipped:
+            res["optimisers"][name] = {"skipped": skipped[name]}
             continue
+        r = runs[name]
         res["optimisers"][name] = {
-            "final_cost_median": float(np.median(costs)), "final_cost": [float(c) for c in costs],
-            "wall_s_median": float(np.median(walls)), "evals_median": int(np.median(evals)),
-            "evals_per_s": float(np.sum(evals) / np.sum(walls))}
-    ran = {k: v for k, v in res["optimisers"].items() if "skipped" not in v}
+            "final_cost_median": float(np.median(r["costs"])), "final_cost": [float(c) for c in r["costs"]],
+            "wall_s_median": float(np.median(r["walls"])), "evals_median": int(np.median(r["evals"])),
+            "evals_per_s": float(np.sum(r["evals"]) / np.sum(r["walls"])),
+            "overhead_s_median": float(np.median(r["overhead"]))}
+    ran = {k: v for k, v in res["optimisers"].items() if "skipped" not in v and k != ABLATION}
     best = min(v["final_cost_median"] for v in ran.values())
     fastest = min(v["wall_s_median"] for v in ran.values())
     ours = ran["sma_lab_pso"]
@@ -90,14 +131,16 @@ def _compare(obj, low, high, P, iters, seeds) -> tuple[dict, dict]:
     res["ours_vs_best_cost_pct"] = 100 * (ours["final_cost_median"] / best - 1)
     res["ours_within_1pct_of_best"] = bool(ours["final_cost_median"] <= 1.01 * best)
     res["ours_wall_vs_fastest"] = ours["wall_s_median"] / fastest
+    res["ours_no_slower_than_fastest"] = bool(ours["wall_s_median"] <= fastest)
     return res, pso_x
 
 
 def run(quick: bool = False) -> dict:
     T, y, obj, bounds, low, high = _problem(quick)
-    # (particles, iterations, seeds): the final costs are heavy-tailed over seeds, so the default
-    # budget (what `fit` uses) gets 10 seeds; a 3x larger budget shows who keeps improving
-    budgets = [(20, 40, 5)] if quick else [(40, 150, 10), (40, 500, 5)]
+    # (particles, iterations, seeds): the final costs are heavy-tailed over seeds (a seed's basin
+    # moves a median of 10 by several per cent), so the default budget (what `fit` uses) gets 20
+    # seeds; a 3x larger budget, 10 seeds, shows who keeps improving
+    budgets = [(20, 40, 5)] if quick else [(40, 150, 20), (40, 500, 10)]
     out = {"objective": "eq. 17 MSE, SGPI, rig identification record, rho = 10 fixed, 10 free parameters",
            "n_samples": int(T.size), "quick": quick, "budgets": []}
     for k, (P, iters, n_seeds) in enumerate(budgets):

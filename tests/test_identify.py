@@ -115,9 +115,10 @@ def _sphere(centre):
     return lambda X: np.sum((np.atleast_2d(X) - centre) ** 2, axis=-1)
 
 
-def test_pso_finds_the_minimum_of_a_shifted_sphere_and_is_reproducible():
+@pytest.mark.parametrize("de_rate", [0.0, 0.2])
+def test_pso_finds_the_minimum_of_a_shifted_sphere_and_is_reproducible(de_rate):
     centre = np.array([0.3, -1.2, 2.0])
-    opts = idf.PSOOptions(n_particles=20, iters=200, stall_iters=200)
+    opts = idf.PSOOptions(n_particles=20, iters=200, stall_iters=200, de_rate=de_rate)
     a = idf.pso(_sphere(centre), [-5] * 3, [5] * 3, opts, seed=1)
     b = idf.pso(_sphere(centre), [-5] * 3, [5] * 3, opts, seed=1)
     c = idf.pso(_sphere(centre), [-5] * 3, [5] * 3, opts, seed=2)
@@ -128,18 +129,34 @@ def test_pso_finds_the_minimum_of_a_shifted_sphere_and_is_reproducible():
     assert a.n_evals == 20 * (a.n_iters + 1)
 
 
-@pytest.mark.parametrize("boundary", ["reflect", "clip"])
-def test_pso_never_evaluates_outside_the_box_with_the_optimum_outside(boundary):
+@pytest.mark.parametrize("boundary, de_rate", [("reflect", 0.2), ("clip", 0.2), ("reflect", 1.0)])
+def test_pso_never_evaluates_outside_the_box_with_the_optimum_outside(boundary, de_rate):
     seen = []
 
     def fun(X):
         seen.append(X.copy())
         return _sphere(np.array([10.0, 10.0]))(X)  # optimum beyond the upper corner
 
-    res = idf.pso(fun, [0, 0], [1, 2], idf.PSOOptions(n_particles=10, iters=50, boundary=boundary), seed=0)
+    opts = idf.PSOOptions(n_particles=10, iters=50, boundary=boundary, de_rate=de_rate)
+    res = idf.pso(fun, [0, 0], [1, 2], opts, seed=0)
     X = np.concatenate(seen)
     assert X.min() >= 0 and np.all(X[:, 0] <= 1) and np.all(X[:, 1] <= 2)
     np.testing.assert_allclose(res.x, [1, 2], atol=1e-3)
+
+
+def test_differential_moves_carry_the_swarm_along_an_oblique_valley():
+    # a rotated ellipse with axes 1 : 10^5 (the rig's cost has such valleys, see PSOOptions)
+    Q, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(6, 6)))
+
+    def valley(X):
+        return np.sum(10.0 ** np.arange(6) * (np.atleast_2d(X) @ Q) ** 2, axis=-1)
+
+    def median_cost(rate):
+        opts = idf.PSOOptions(n_particles=20, iters=150, stall_iters=150, de_rate=rate)
+        return np.median([idf.pso(valley, [-5] * 6, [5] * 6, opts, seed=s).cost for s in range(10)])
+
+    plain, mixed = median_cost(0.0), median_cost(0.2)
+    assert mixed < plain / 5, (plain, mixed)
 
 
 def test_pso_stops_on_a_stall():
@@ -149,7 +166,8 @@ def test_pso_stops_on_a_stall():
 
 def test_pso_options_and_box_are_validated():
     for bad in ({"n_particles": 1}, {"iters": 0}, {"v_max": 0.0}, {"boundary": "wrap"}, {"c1": -1.0},
-                {"inertia_end": float("nan")}):
+                {"inertia_end": float("nan")}, {"de_rate": -0.1}, {"de_rate": 1.5}, {"de_cr": float("nan")},
+                {"de_f": 0.0}, {"de_f": float("inf")}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             idf.PSOOptions(**bad)
     with pytest.raises(ValueError, match="low < high"):
