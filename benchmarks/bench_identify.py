@@ -2,14 +2,15 @@
 
 Same objective (eq. 17 for the SGPI on the rig's identification record, rho fixed, search
 coordinates and bounds of sma_lab.identify), same evaluation budget, same seeds, side by side in
-one process. The two PSOs run the same coefficients, velocity clamp and reflecting walls; ours adds
-its differential moves (PSOOptions.de_rate), and the same swarm without them is run beside as an
-ablation (reported, not ranked). Differential evolution uses a population of the same size.
+one process. The two PSOs run the same coefficients, velocity clamp and reflecting walls; ours
+adds its differential moves (PSOOptions.de_rate), and the same swarm without them is run beside as
+an ablation (reported, not ranked). Differential evolution uses a population of the same size.
 Reports per optimiser and budget the final cost (median and all seeds), wall time, time outside
-the objective and evaluations per second; then the gradient refinement (exact Jacobian vs finite differences)
-from each PSO result, and the whole rig identification (PSO + refinement) as `sma_lab.identify.fit`
-runs it. pyswarms seeds through numpy's global RNG (its only option); it is skipped, and says
-so, when not installed (it is in the `bench` extra).
+the objective, evaluations per second and the optimiser's own time on a trivial objective; then
+the gradient refinement (exact Jacobian vs finite differences) from each PSO result, and the whole
+rig identification (PSO + refinement) as `sma_lab.identify.fit` runs it. pyswarms seeds through
+numpy's global RNG (its only option); it is skipped, and says so, when not installed (it is in the
+`bench` extra).
 """
 
 from __future__ import annotations
@@ -132,7 +133,38 @@ def _compare(obj, low, high, P, iters, seeds) -> tuple[dict, dict]:
     res["ours_within_1pct_of_best"] = bool(ours["final_cost_median"] <= 1.01 * best)
     res["ours_wall_vs_fastest"] = ours["wall_s_median"] / fastest
     res["ours_no_slower_than_fastest"] = bool(ours["wall_s_median"] <= fastest)
+    # the objective takes > 95 % of every run, so wall times differ by the machine's noise: the
+    # per-seed ratio to the fastest peer (same seed, run back to back) with a bootstrap interval
+    # tells a tie from a difference
+    peer = min((k for k in ran if k != "sma_lab_pso"), key=lambda k: ran[k]["wall_s_median"])
+    ratio = np.asarray(runs["sma_lab_pso"]["walls"]) / np.asarray(runs[peer]["walls"])
+    boot = np.median(np.random.default_rng(0).choice(ratio, (2000, ratio.size)), axis=1)
+    res["ours_wall_ratio_per_seed"] = {"vs": peer, "median": float(np.median(ratio)),
+                                       "ci95": [float(q) for q in np.percentile(boot, [2.5, 97.5])]}
     return res, pso_x
+
+
+def _bookkeeping(P, iters, d, seeds) -> dict:
+    """Each optimiser's own time per run [s] on a trivial objective (a sphere): what is left of
+    the wall time once the simulation is taken away."""
+    def sphere(X):
+        return np.sum((np.asarray(X) - 0.3) ** 2, axis=-1)
+
+    low, high = np.zeros(d), np.ones(d)
+    out = {}
+    for name, fn in (("sma_lab_pso", _ours), ("pyswarms_GlobalBestPSO", _pyswarms),
+                     ("scipy_differential_evolution", _de), (ABLATION, _ours_plain)):
+        walls = []
+        try:
+            for s in seeds:
+                t0 = time.perf_counter()
+                fn(sphere, low, high, P, iters, s)
+                walls.append(time.perf_counter() - t0)
+        except ImportError as e:
+            out[name] = {"skipped": f"not installed: {e}"}
+            continue
+        out[name] = {"wall_s_median": float(np.median(walls))}
+    return out
 
 
 def run(quick: bool = False) -> dict:
@@ -146,6 +178,7 @@ def run(quick: bool = False) -> dict:
     for k, (P, iters, n_seeds) in enumerate(budgets):
         res, xs = _compare(obj, low, high, P, iters, list(range(n_seeds)))
         res["seeds"] = list(range(n_seeds))
+        res["bookkeeping_trivial_objective"] = _bookkeeping(P, iters, low.size, range(5))
         out["budgets"].append(res)
         if k == 0:
             pso_x = xs

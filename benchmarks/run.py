@@ -27,6 +27,13 @@ def main(argv=None) -> int:
         names = [n for n in names if n.removeprefix("bench_") in args.only]
     summary = {"machine": {"python": platform.python_version(), "processor": platform.processor(),
                            "cores": __import__("os").cpu_count()}, "benchmarks": {}}
+    previous = out / "summary.json"
+    if args.only and previous.exists():  # a partial run keeps the other benchmarks' last results
+        try:
+            summary["benchmarks"] = json.loads(previous.read_text()).get("benchmarks", {})
+        except (json.JSONDecodeError, AttributeError) as e:
+            raise SystemExit(f"{previous} is not a benchmark summary ({e}); "
+                             "move it away or run all benchmarks") from None
     for name in names:
         mod = importlib.import_module(f"benchmarks.{name}")
         t0 = time.perf_counter()

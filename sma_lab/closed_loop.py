@@ -382,6 +382,31 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
             "pid_tuning": tuning}
 
 
+def seed_spread(scenario: Scenario, seeds, pid_tuning: PIDTuning | None = None, setup=paper_setup,
+                mpc_settings: MPCSettings | None = None, progress: bool = False) -> dict:
+    """How much of a comparison is the noise: compare() once per seed, average RMSE of each.
+
+    For every seed s: setup(seed=s) (a Setup: by default paper_setup, so plant noise seed s),
+    then compare(setup, scenario, pid_tuning=pid_tuning, mpc_settings=mpc_settings). pid_tuning:
+    one tuning used for every seed (the noise alone varies); None tunes the PID on each seed's
+    plant (tune_pid, a grid of scenario runs per seed). progress: a tqdm bar over the seeds.
+
+    Returns {controller: np.ndarray (len(seeds),)} for the controllers of CONTROLLERS: the
+    average step RMSE [N/m] (metrics' "average" of the true stiffness) per seed, in seed order.
+    """
+    from tqdm.auto import tqdm
+
+    seeds = list(seeds)
+    if not seeds:
+        raise ValueError("seed_spread needs at least one seed")
+    rmse = {name: [] for name in CONTROLLERS}
+    for seed in tqdm(seeds, desc="seeds", disable=not progress, leave=False):
+        res = compare(setup(seed=seed), scenario, mpc_settings=mpc_settings, pid_tuning=pid_tuning)
+        for name in CONTROLLERS:
+            rmse[name].append(res["metrics"][name]["average"]["rmse"])
+    return {name: np.array(v) for name, v in rmse.items()}
+
+
 def solve_time_stats(record: LoopRecord) -> dict:
     """Median, p95 and max MPC solve time [ms] and the number of failed solves of a run."""
     ts = np.asarray(record.info["solve_time_s"]) * 1e3

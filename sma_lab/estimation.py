@@ -15,7 +15,8 @@ and then, for k >= 1, predicts with u[k-1] and updates with z[k].
 
 Consistency: NEES = e^T P^-1 e (e = x - x_hat, 12 dof) and NIS = nu^T S^-1 nu (innovation nu,
 2 dof) are chi-square distributed when the filter's model and noise are right; ``chi2_band``
-gives the two-sided band for their average over several seeds.
+gives the two-sided band for their average over several seeds, and ``consistency_summary``
+reduces a ``consistency_study`` to that average, the band, and its means over time phases.
 """
 
 from __future__ import annotations
@@ -468,6 +469,51 @@ def consistency_study(model: StateSpaceModel, seeds, r_std: float = 0.5, q_scale
         nees.append(run.nees)
         nis.append(run.nis)
     return {"nees": np.array(nees), "nis": np.array(nis), "t": np.arange(u.size) * model.thermal.Ts}
+
+
+def consistency_summary(cons: dict, phases: dict, nees_dof: int, nis_dof: int = 2,
+                        prob: float = 0.95) -> dict:
+    """Reduce a consistency_study result to the numbers the NEES/NIS check reads.
+
+    cons: {"nees": (S, N), "nis": (S, N), "t": (N,) [s]} as from consistency_study (S seeds, N
+    samples). phases: {name: (t0, t1)} time windows [s], each the samples with t0 <= t < t1;
+    t0 < t1 and at least one sample per phase, else ValueError naming the phase. nees_dof: the
+    number of states (model.nx); nis_dof: the number of measurements (2).
+
+    Returns {"nees": ..., "nis": ...}, each a dict with (NEES and NIS are dimensionless):
+    dof; n_seeds = S; avg (N,): the statistic averaged over the seeds at every sample; band:
+    (lo, hi) = chi2_band(dof, S, prob), where avg should lie if the filter is consistent;
+    inside: the fraction of samples with lo < avg < hi (0..1); time_mean: avg averaged over all
+    samples (expected: dof); phase_means: {name: avg averaged over that phase's samples}.
+    """
+    t = np.asarray(cons["t"], dtype=float)
+    if t.ndim != 1 or t.size == 0:
+        raise ValueError(f"cons['t'] must be a non-empty 1-D array of times [s], got shape {t.shape}")
+    windows = {}
+    for name, window in phases.items():
+        try:
+            t0, t1 = (float(v) for v in window)
+        except (TypeError, ValueError):
+            raise ValueError(f"phase {name!r} must be a pair (t0, t1) of times [s], got {window!r}") from None
+        if not (np.isfinite(t0) and np.isfinite(t1) and t0 < t1):
+            raise ValueError(f"phase {name!r} needs finite t0 < t1 [s], got ({t0}, {t1})")
+        sel = (t >= t0) & (t < t1)
+        if not sel.any():
+            raise ValueError(f"phase {name!r} ({t0} to {t1} s) holds no samples (t runs from "
+                             f"{t[0]} to {t[-1]} s)")
+        windows[name] = sel
+    out = {}
+    for key, dof in (("nees", nees_dof), ("nis", nis_dof)):
+        values = np.asarray(cons[key], dtype=float)
+        if values.ndim != 2 or values.shape[0] < 1 or values.shape[1] != t.size:
+            raise ValueError(f"cons[{key!r}] must have shape (seeds, {t.size}), got {values.shape}")
+        n_seeds = values.shape[0]
+        avg = values.mean(axis=0)
+        lo, hi = chi2_band(dof, n_seeds, prob)
+        out[key] = {"dof": dof, "n_seeds": n_seeds, "avg": avg, "band": (lo, hi),
+                    "inside": float(np.mean((avg > lo) & (avg < hi))), "time_mean": float(avg.mean()),
+                    "phase_means": {name: float(avg[sel].mean()) for name, sel in windows.items()}}
+    return out
 
 
 # Section 4, Tables 3 and 4 and the Figure 11 text, for side-by-side display (one copy, in

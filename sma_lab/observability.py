@@ -21,11 +21,13 @@ filter depends on whether those directions survive: ``forgotten`` measures how m
 unobservable subspace is still present at the window's end (|Phi(k+N, k) V_null|, ~0 when the
 operators are saturated and the lost directions are wiped out, ~1 when they are elastic and the
 error persists). An empirical Gramian (finite perturbations of the nonlinear model) is the check
-that does not linearise.
+that does not linearise. rank_table puts many input cases side by side, one RankSummary (min,
+median and max rank, median forgotten) per case and measure.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,15 +124,30 @@ class ObservabilityProfile:
     rtol: float
 
 
-def _profile(mats, Phis, window, rtol, starts) -> ObservabilityProfile:
+def _check_rtol(rtol):
     if not (np.isfinite(rtol) and 0 < rtol < 1):
         raise ValueError(f"rtol must lie in (0, 1), got {rtol!r}")
+
+
+def numerical_rank(s, rtol: float = 1e-6) -> int:
+    """Number of singular values s (largest first) above rtol times the largest; 0 when all are 0.
+
+    The one rank rule of this module: the profiles and the empirical Gramian both use it."""
+    _check_rtol(rtol)
+    s = np.asarray(s, dtype=float)
+    if s.ndim != 1 or s.size == 0:
+        raise ValueError(f"s must be a non-empty 1-D array of singular values, got shape {s.shape}")
+    return int(np.sum(s > rtol * s[0])) if s[0] > 0 else 0
+
+
+def _profile(mats, Phis, window, rtol, starts) -> ObservabilityProfile:
+    _check_rtol(rtol)
     sv, rank, cond, forg = [], [], [], []
     for O, Phi in zip(mats, Phis, strict=True):
         _, s, Vt = np.linalg.svd(O)
         nstate = O.shape[1]
         s = np.concatenate([s, np.zeros(nstate - s.size)])  # fewer rows than states
-        r = int(np.sum(s > rtol * s[0])) if s[0] > 0 else 0
+        r = numerical_rank(s, rtol)
         sv.append(s)
         rank.append(r)
         cond.append(s[0] / s[-1] if s[-1] > 0 else np.inf)
@@ -201,3 +218,153 @@ def empirical_gramian(model: StateSpaceModel, x0, u, delta=None) -> np.ndarray:
         dz.append(((zp - zm) / (2 * delta[i])).ravel())
     D = np.array(dz)
     return D @ D.T
+
+
+def gramian_rank(model: StateSpaceModel, x0, u, rtol: float = 1e-6, delta=None) -> tuple[int, np.ndarray]:
+    """Numerical rank of the empirical Gramian from x0 under inputs u (M,) [A^2], and its singular
+    values (nx,), largest first: (rank, sv). delta as in empirical_gramian."""
+    _check_rtol(rtol)  # before the 2 nx simulations, not after
+    s = np.linalg.svd(empirical_gramian(model, x0, u, delta), compute_uv=False)
+    return numerical_rank(s, rtol), s
+
+
+# --- rank tables: many input cases, a few measures, one line each ---------------------------------
+MEASURE_KINDS = ("operator", "state")
+
+#: label -> (kind, window [steps]): Appendix A's O_w on the paper's n = 11-step window and on a 6 s
+#: window (60 steps at Ts = 0.1 s), and the full 12-state O on the same 6 s
+MEASURES = {"O_w, 11 steps": ("operator", 11), "O_w, 60 steps": ("operator", 60),
+            "full O, 60 steps": ("state", 60)}
+
+
+@dataclass(frozen=True, eq=False)
+class RankCase:
+    """One input case of a rank table.
+
+    u: inputs u[k] = I^2 [A^2] (N,); x0: initial state (None: model.initial_state(), 20 degC);
+    skip: samples dropped before the first window, to leave the transient from x0 out;
+    max_start: only windows that start at k < max_start samples after the skip (None: every
+    window that fits). For a case whose point is its beginning: full heating saturates the
+    operators only while T rises (max_start = 30 keeps the windows of the first 3 s at Ts = 0.1 s);
+    later windows would measure a hot, held wire instead."""
+
+    u: np.ndarray
+    x0: np.ndarray | None = None
+    skip: int = 0
+    max_start: int | None = None
+
+
+@dataclass(frozen=True)
+class RankSummary:
+    """One case under one measure, over its n_windows window starts: numerical rank min, median
+    (rounded down) and max, the median of ``forgotten`` (see ObservabilityProfile) and the
+    measure's full rank (n_ops for O_w, nx for O)."""
+
+    rank_min: int
+    rank_median: int
+    rank_max: int
+    forgotten: float
+    full_rank: int
+    n_windows: int
+
+    @property
+    def reaches_full_rank(self) -> bool:
+        """True when at least one window has full rank."""
+        return self.rank_max == self.full_rank
+
+
+def _is_count(v) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, np.integer))
+
+
+def _check_case(name, case) -> None:
+    if not isinstance(case, RankCase):
+        raise ValueError(f"case {name!r} must be a RankCase, got {type(case).__name__}")
+    n = np.size(case.u)
+    if not (_is_count(case.skip) and 0 <= case.skip < n):
+        raise ValueError(f"case {name!r}: skip must be an integer in [0, {n}) samples, got {case.skip!r}")
+    if case.max_start is not None and not (_is_count(case.max_start) and case.max_start >= 1):
+        raise ValueError(f"case {name!r}: max_start must be None or an integer >= 1 (samples), "
+                         f"got {case.max_start!r}")
+
+
+def _check_measure(label, spec) -> tuple[str, int]:
+    try:
+        kind, window = spec
+    except (TypeError, ValueError):
+        raise ValueError(f"measure {label!r} must be a pair (kind, window), got {spec!r}") from None
+    if kind not in MEASURE_KINDS:
+        raise ValueError(f"measure {label!r}: unknown kind {kind!r}, expected one of {MEASURE_KINDS}")
+    return kind, window
+
+
+def _summarise(model, x, kind, window, rtol, max_start) -> RankSummary:
+    if max_start is not None:
+        x = x[:max_start + window - 1]  # exactly the windows that start at k < max_start
+    if kind == "operator":
+        prof, full = operator_observability(model, x, window=window, rtol=rtol), model.n_ops
+    else:
+        prof, full = state_observability(model, x, window=window, rtol=rtol), model.nx
+    return RankSummary(rank_min=int(prof.rank.min()), rank_median=int(np.median(prof.rank)),
+                       rank_max=int(prof.rank.max()), forgotten=float(np.median(prof.forgotten)),
+                       full_rank=full, n_windows=int(prof.rank.size))
+
+
+def rank_table(model: StateSpaceModel, cases: Mapping[str, RankCase], measures: Mapping | None = None,
+               rtol: float = 1e-6) -> dict[str, dict[str, RankSummary]]:
+    """Slide every measure's window along every case's trajectory (a window at every sample) and
+    summarise the ranks: {case name: {measure label: RankSummary}}.
+
+    measures: {label: (kind, window)}, kind 'operator' (Appendix A's O_w, window rows) or 'state'
+    (the full O, window measurement times); default MEASURES. Everything is checked before the
+    first simulation, so a typo does not cost a table's worth of SVDs."""
+    if not cases:
+        raise ValueError("cases must name at least one RankCase, got none")
+    measures = MEASURES if measures is None else measures
+    if not measures:
+        raise ValueError("measures must name at least one (kind, window), got none")
+    specs = {label: _check_measure(label, spec) for label, spec in measures.items()}
+    _check_rtol(rtol)
+    for name, case in cases.items():
+        _check_case(name, case)
+    table = {}
+    for name, case in cases.items():
+        x = trajectory(model, case.u, case.x0)[case.skip:]
+        row = {}
+        for label, (kind, window) in specs.items():
+            try:
+                row[label] = _summarise(model, x, kind, window, rtol, case.max_start)
+            except ValueError as e:  # say which case and measure the window does not fit
+                raise ValueError(f"case {name!r}, measure {label!r}: {e}") from e
+        table[name] = row
+    return table
+
+
+def rank_table_text(table: Mapping[str, Mapping[str, RankSummary]], name_width: int = 42,
+                    col_width=20) -> str:
+    """The rank table as aligned text: a row per case, a column per measure with
+    'min/med/max  forgotten'. name_width and col_width (one number, or one per measure) are
+    minimum widths in characters; a longer name or heading widens its column, so the '|'
+    separators stay aligned."""
+    if not table:
+        raise ValueError("table must hold at least one case, got none")
+    labels = list(next(iter(table.values())))
+    for name, row in table.items():
+        if list(row) != labels:
+            raise ValueError(f"case {name!r} has measures {list(row)}, the first case has {labels}")
+    widths = [col_width] * len(labels) if _is_count(col_width) else list(col_width)
+    if len(widths) != len(labels):
+        raise ValueError(f"col_width needs one width per measure ({len(labels)}), got {len(widths)}")
+    cells = {name: [f"{s.rank_min:2d}/{s.rank_median:2d}/{s.rank_max:2d}  {s.forgotten:7.1e}"
+                    for s in row.values()] for name, row in table.items()}
+    sub = "min/med/max  forg"
+    widths = [max(w, len(label), len(sub), *(len(c[j]) for c in cells.values()))
+              for j, (w, label) in enumerate(zip(widths, labels, strict=True))]
+    nw = max(name_width, len("case"), *(len(name) for name in table))
+
+    def line(first, parts):
+        return " | ".join([f"{first:{nw}s}"] + [f"{p:>{w}s}" for p, w in zip(parts, widths, strict=True)])
+
+    lines = [line("case", labels), line("", [sub] * len(labels))]
+    lines += [line(name, c) for name, c in cells.items()]
+    return "\n".join(lines)

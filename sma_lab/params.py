@@ -96,8 +96,16 @@ class ThermalParams:
 
     @property
     def time_constant(self) -> float:
-        """Thermal time constant -1/a [s]."""
+        """Thermal time constant -1/a = Ts/(1 - a_c) [s], reading a_c as a forward-Euler step
+        (how the paper derives it; right for PAPER)."""
         return -1.0 / self.a
+
+    @property
+    def time_constant_zoh(self) -> float:
+        """Thermal time constant -Ts/ln(a_c) [s], reading a_c as an exact (zero-order-hold)
+        discretisation, e.g. a model identified at one rate and resampled (thermal.resample). The
+        two readings agree when Ts is small against the time constant."""
+        return -self.Ts / math.log(self.a_c)
 
     def steady_state(self, u: float) -> float:
         """Equilibrium temperature for a constant input u = I^2 [degC]."""

@@ -196,3 +196,42 @@ def test_panel_compute_runs_on_the_rig_with_the_identified_model():
     rec = d["records"]["EKF-MPC"]
     assert d["plant"] == "rig" and np.all(np.isfinite(rec.y_true))
     assert rec.y_true.max() > 100.0  # it heats toward the 110 and 150 N/m levels
+
+
+@pytest.fixture(scope="module")
+def short_spread():
+    """seed_spread on the shortest useful comparison: one 5 s step, a short MPC horizon, and a
+    PID tuned once on a one-point grid (tune_pid's relay run only)."""
+    sc = cl.Scenario(levels=(80.0, 110.0), step_s=5.0)
+    tuning = cl.tune_pid(cl.paper_setup().plant_factory, sc, kp_grid=(0.5,), ti_grid=(1.0,))
+    settings = MPCSettings(Np=8, Nc=3)
+    asked = []
+
+    def setup(seed):
+        asked.append(seed)
+        return cl.paper_setup(seed=seed)
+
+    spread = cl.seed_spread(sc, [0, 1], pid_tuning=tuning, setup=setup, mpc_settings=settings)
+    again = cl.seed_spread(sc, [1], pid_tuning=tuning, mpc_settings=settings)
+    return spread, again, asked
+
+
+def test_seed_spread_gives_one_average_rmse_per_seed_and_controller(short_spread):
+    spread, _, asked = short_spread
+    assert asked == [0, 1]  # one set-up per seed, in seed order
+    assert list(spread) == list(cl.CONTROLLERS)
+    for name, v in spread.items():
+        assert isinstance(v, np.ndarray) and v.shape == (2,), name
+        assert np.all(np.isfinite(v) & (v > 0)), name
+
+
+def test_seed_spread_is_reproducible_and_the_seeds_differ(short_spread):
+    spread, again, _ = short_spread
+    for name in cl.CONTROLLERS:
+        assert again[name][0] == spread[name][1], name  # seed 1 alone: the same numbers
+        assert spread[name][0] != spread[name][1], name  # another noise seed, another RMSE
+
+
+def test_seed_spread_needs_a_seed():
+    with pytest.raises(ValueError, match="seed"):
+        cl.seed_spread(cl.Scenario(), [])

@@ -25,6 +25,19 @@ def test_paper_thermal_reading_gives_20_degC_ambient_and_1p66_s_time_constant():
     assert th.steady_state(1.0) == pytest.approx(104.4, abs=0.1)
 
 
+def test_each_time_constant_reading_recovers_the_continuous_one_from_its_own_discretisation():
+    from sma_lab.thermal import ContinuousThermal
+
+    model = ContinuousThermal(a=-1 / 1.66, b=3.0, c=12.0)  # tau = 1.66 s
+    for Ts in (0.01, 0.5):
+        d = {m: model.discretize(Ts, m) for m in ("euler", "zoh")}
+        euler, zoh = (ThermalParams(Ts=Ts, a_c=v.a_c, b_c=v.b_c, c_c=v.c_c) for v in d.values())
+        assert euler.time_constant == pytest.approx(1.66, rel=1e-12)
+        assert zoh.time_constant_zoh == pytest.approx(1.66, rel=1e-12)
+    # at Ts = 0.5 s the wrong reading of a ZOH model is off by about Ts/2
+    assert zoh.time_constant == pytest.approx(1.66 + 0.25, abs=0.02)
+
+
 def test_literal_paper_a_c_is_rejected_with_a_hint():
     with pytest.raises(ValueError, match="a_c"):
         ThermalParams(Ts=0.1, a_c=1.0602, b_c=5.083, c_c=1.204)

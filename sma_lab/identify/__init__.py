@@ -4,14 +4,16 @@ The objective is eq. 17, the mean square error J(X) = mean((y0 - y(X))^2) betwee
 output y0 and the simulated one, over the parameter vector X = [a0..a3, b0..b3, rho, tau, c].
 
 - ``objective``: search coordinates, the bounds preset, the scaling degeneracy and ``Objective``.
-- ``pso``: a global-best particle swarm optimiser vectorised over the swarm. The whole swarm is
-  one (P, 11) parameter stack, simulated by sma_lab.hysteresis in a single pass over time.
+- ``pso``: a global-best particle swarm optimiser (with differential moves) vectorised over the
+  swarm. The whole swarm is one (P, 11) parameter stack, simulated by sma_lab.hysteresis in a
+  single pass over time.
 - ``refine``: scipy.optimize.least_squares on the smooth SGPI, with the exact Jacobian of the
   simulated output obtained by propagating forward sensitivities through the recursion
   (``sgpi_sensitivity``).
 - ``fit``: PSO then refinement (``fit``, ``HysteresisRegressor``, ``fit_table`` for a user's
   file), returning a ``FitResult``.
 - ``reproduce``: Table 2 on the rig and the NiTi Flexinol study for ``sma-lab reproduce``.
+- ``studies``: identifiability, i.e. the scaling valley and the spread of fits over seeds.
 
 See sma_lab.identify.objective for the two modelling choices every fit makes: the search
 coordinates (transition centres instead of a2, b2) and the fixed rho that removes the scaling
@@ -34,9 +36,11 @@ from .objective import (
 from .pso import PSOOptions, PSOResult, pso
 from .refine import RefineResult, refine, scaled_params, sgpi_sensitivity
 from .reproduce import FLEXINOL_STRESSES_MPA, load_flexinol, reproduce_section
+from .studies import SeedSpread, scaling_valley, seed_spread
 
 __all__ = ["FitResult", "HysteresisRegressor", "fit", "fit_table", "MIN_SAMPLES", "MODELS", "PAPER_FIXED",
            "SEARCH_NAMES", "Bounds", "Objective", "bounds_preset", "from_search", "normalised_rho",
            "to_search",
            "PSOOptions", "PSOResult", "pso", "RefineResult", "refine", "scaled_params", "sgpi_sensitivity",
-           "FLEXINOL_STRESSES_MPA", "load_flexinol", "reproduce_section"]
+           "FLEXINOL_STRESSES_MPA", "load_flexinol", "reproduce_section", "SeedSpread", "scaling_valley",
+           "seed_spread"]

@@ -201,8 +201,9 @@ def discrete_summary(a_c: float, b_c: float, c_c: float, Ts: float) -> dict:
     T_amb = c_c/(1 - a_c) and T_ss(1 A) = (b_c + c_c)/(1 - a_c) hold for either discretisation;
     the time constant of an exact model is -Ts/ln(a_c).
     """
-    return {"a_c": a_c, "b_c": b_c, "c_c": c_c, "tau": -Ts / math.log(a_c),
-            "T_amb": c_c / (1 - a_c), "T_ss_1A": (b_c + c_c) / (1 - a_c)}
+    p = ThermalParams(Ts=Ts, a_c=a_c, b_c=b_c, c_c=c_c)
+    return {"a_c": a_c, "b_c": b_c, "c_c": c_c, "tau": p.time_constant_zoh, "T_amb": p.T_amb,
+            "T_ss_1A": p.steady_state(1.0)}
 
 
 def thermal_fit_study(record, true_model: thermal.ContinuousThermal) -> dict:
