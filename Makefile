@@ -31,7 +31,7 @@ reproduce: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[dev,bench]"
-	$(BIN)/python -m benchmarks.run --out benchmarks/results
+	$(BIN)/sma-lab bench --out benchmarks/results
 
 student: $(STAMP)
 	$(BIN)/sma-lab student --src notebooks --out student

@@ -24,6 +24,10 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     names = sorted(p.stem for p in Path(__file__).parent.glob("bench_*.py"))
     if args.only:
+        known = [n.removeprefix("bench_") for n in names]
+        unknown = [n for n in args.only if n not in known]
+        if unknown:
+            raise ValueError(f"unknown benchmark {', '.join(unknown)} (known: {', '.join(known)})")
         names = [n for n in names if n.removeprefix("bench_") in args.only]
     summary = {"machine": {"python": platform.python_version(), "processor": platform.processor(),
                            "cores": __import__("os").cpu_count()}, "benchmarks": {}}
@@ -32,7 +36,7 @@ def main(argv=None) -> int:
         try:
             summary["benchmarks"] = json.loads(previous.read_text()).get("benchmarks", {})
         except (json.JSONDecodeError, AttributeError) as e:
-            raise SystemExit(f"{previous} is not a benchmark summary ({e}); "
+            raise ValueError(f"{previous} is not a benchmark summary ({e}); "
                              "move it away or run all benchmarks") from None
     for name in names:
         mod = importlib.import_module(f"benchmarks.{name}")
@@ -47,4 +51,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    try:
+        raise SystemExit(main())
+    except ValueError as e:
+        print(f"benchmarks: error: {e}", file=__import__("sys").stderr)
+        raise SystemExit(2) from None

@@ -1,4 +1,4 @@
-"""The `sma-lab` command: reproduce | fit | rig-data | student | site.
+"""The `sma-lab` command: reproduce | fit | bench | rig-data | student | site.
 
 Exit status 0 on success, 2 on bad input with a one-line message naming the problem.
 """
@@ -46,6 +46,26 @@ def _cmd_rig_data(args) -> int:
     path, rows = write_rig_csv(args.out, seed=args.seed, Ts=Ts, force=args.force)
     print(f"wrote {path} ({rows} rows, seed {args.seed}, Ts {Ts:g} s)")
     return 0
+
+
+def _source_root():
+    """The project's source tree (where benchmarks/ lives): the folder above the package."""
+    from pathlib import Path
+
+    return Path(__file__).resolve().parents[1]
+
+
+def _cmd_bench(args) -> int:
+    root = _source_root()
+    if not (root / "benchmarks" / "run.py").is_file():
+        raise FileNotFoundError(f"no benchmarks/ beside the installed package ({root}): they live in "
+                                "the source tree; install the project from a clone (pip install -e .)")
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    from benchmarks import run
+
+    argv = ["--out", args.out] + [a for n in (args.only or []) for a in ("--only", n)]
+    return run.main(argv + (["--quick"] if args.quick else []))
 
 
 def _cmd_fit(args) -> int:
@@ -97,6 +117,11 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--Ts", type=float, default=None, help="sampling period in s (default 0.01)")
     rd.add_argument("--force", action="store_true", help="replace an existing file")
     rd.set_defaults(func=_cmd_rig_data)
+    b = sub.add_parser("bench", help="run the benchmarks against their peers (JSON per benchmark)")
+    b.add_argument("--out", default="benchmarks/results", help="output folder (default: benchmarks/results)")
+    b.add_argument("--only", action="append", help="run only this benchmark, e.g. identify (repeatable)")
+    b.add_argument("--quick", action="store_true", help="smaller budgets for a smoke run")
+    b.set_defaults(func=_cmd_bench)
     ft = sub.add_parser("fit", help="fit the GPI or SGPI model to a file's input and output columns")
     ft.add_argument("file", help="whitespace- or comma-separated table with a header row")
     ft.add_argument("--input", required=True, help="input column (temperature, degC)")

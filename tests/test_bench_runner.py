@@ -28,6 +28,30 @@ def test_a_partial_run_updates_its_benchmark_and_keeps_the_others(tmp_path, fake
 
 def test_a_partial_run_refuses_to_replace_a_file_that_is_not_a_summary(tmp_path, fake_ekf):
     (tmp_path / "summary.json").write_text("my notes, not JSON")
-    with pytest.raises(SystemExit, match="not a benchmark summary"):
+    with pytest.raises(ValueError, match="not a benchmark summary"):
         run.main(["--out", str(tmp_path), "--only", "ekf"])
     assert (tmp_path / "summary.json").read_text() == "my notes, not JSON"
+
+
+def test_an_unknown_benchmark_name_is_refused_naming_the_known_ones(tmp_path):
+    with pytest.raises(ValueError, match=r"unknown benchmark idnetify \(known: .*identify"):
+        run.main(["--out", str(tmp_path), "--only", "idnetify"])
+    assert not (tmp_path / "summary.json").exists()
+
+
+def test_sma_lab_bench_passes_its_options_to_the_runner(tmp_path, monkeypatch):
+    from sma_lab import cli
+
+    seen = []
+    monkeypatch.setattr(run, "main", lambda argv: seen.append(argv) or 0)
+    assert cli.main(["bench", "--out", str(tmp_path), "--only", "ekf", "--only", "mpc", "--quick"]) == 0
+    assert seen == [["--out", str(tmp_path), "--only", "ekf", "--only", "mpc", "--quick"]]
+
+
+def test_sma_lab_bench_outside_a_source_tree_exits_2(tmp_path, monkeypatch, capsys):
+    from sma_lab import cli
+
+    monkeypatch.setattr(cli, "_source_root", lambda: tmp_path)
+    assert cli.main(["bench"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("sma-lab bench: error: no benchmarks/") and "\n" not in err

@@ -31,13 +31,16 @@ class PSOOptions:
     Differential moves (de_rate, de_f, de_cr). Each iteration a random fraction de_rate of the
     particles skips the velocity step and jumps to a differential trial around the swarm's best,
     g + de_f (p_a - p_b) with p_a, p_b two random personal bests, crossed per coordinate with
-    probability de_cr against the particle's own best (the DE/best/1/bin move of differential
-    evolution, as in the DEPSO hybrids, Zhang & Xie 2003). Why: the rig's cost has long, narrow,
-    oblique valleys; a global-best swarm collapses onto the valley floor and then creeps along it
-    with axis-by-axis random steps, while a difference of two personal bests points along the
-    valley. On the rig's record (40 particles, seeds 100-129, not the benchmark's) the median
-    final cost fell from 0.753 to 0.731 at 150 iterations and from 0.704 to 0.597 at 500.
-    de_rate = 0 is the plain global-best PSO.
+    probability de_cr against the particle's own best and clipped to the box (the DE/best/1/bin
+    move of differential evolution, as in the DEPSO hybrids, Zhang & Xie 2003); the jump,
+    clamped, becomes the particle's velocity. Why: the rig's cost has long, narrow, oblique
+    valleys (at a fitted optimum the Gauss-Newton Hessian, in units of the box widths, has a
+    condition number near 2e8, its flattest directions mixing tau, c and the envelope offsets);
+    a global-best swarm collapses onto the valley floor and then creeps along it with
+    axis-by-axis random steps, while a difference of two personal bests points along the valley.
+    On the rig's record (40 particles, seeds 100-129, not the benchmark's) the median final cost
+    fell from 0.753 to 0.731 at 150 iterations and from 0.704 to 0.597 at 500. de_rate = 0 is
+    the plain global-best PSO.
     """
 
     n_particles: int = 40
