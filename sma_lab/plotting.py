@@ -1,4 +1,6 @@
-"""The course's figure style, shared by every notebook and the reproduction report."""
+"""The course's figure style, shared by every notebook and the reproduction report, and the
+figures that are drawn from a study's data dict (Figure 10).
+"""
 
 from __future__ import annotations
 
@@ -24,3 +26,23 @@ def savefig(fig, path):
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     return path
+
+
+def draw_figure10(fig, d: dict) -> None:
+    """Figure 10 on fig: (a) temperature [degC], (b) stiffness [N/m], measured, true and the
+    EKF's estimate, (c) the operator-state error norm, over t [s]. d: a dict as from
+    sma_lab.estimation_studies.figure10_data (keys t, T, T_meas, T_hat, y, y_meas, y_hat, w_err)."""
+    c = {"truth": "0.15", "measured": "#9aa5b1", "estimate": "#d1495b"}  # this figure's own shades
+    ax = fig.subplots(3, 1, sharex=True)
+    ax[0].plot(d["t"], d["T_meas"], ".", ms=2, color=c["measured"], label="measured")
+    ax[0].plot(d["t"], d["T"], color=c["truth"], lw=1.2, label="true")
+    ax[0].plot(d["t"], d["T_hat"], color=c["estimate"], lw=1, label="EKF")
+    ax[0].set(ylabel="T [degC]", title="(a) temperature")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[1].plot(d["t"], d["y_meas"], ".", ms=2, color=c["measured"])
+    ax[1].plot(d["t"], d["y"], color=c["truth"], lw=1.2)
+    ax[1].plot(d["t"], d["y_hat"], color=c["estimate"], lw=1)
+    ax[1].set(ylabel="y [N/m]", title="(b) stiffness")
+    ax[2].plot(d["t"], d["w_err"], color=c["estimate"], lw=1)
+    ax[2].set(xlabel="t [s]", ylabel="|w_hat - w|", title="(c) operator-state error norm")
+    fig.tight_layout()

@@ -74,7 +74,7 @@ def _lazy(module: str):
 SECTIONS = {
     "model": model_section,
     "identification": _lazy("sma_lab.identify"),
-    "ekf": _lazy("sma_lab.estimation"),
+    "ekf": _lazy("sma_lab.estimation_studies"),
     "control": _lazy("sma_lab.closed_loop"),
 }
 

@@ -1,17 +1,20 @@
 """Panels and figures of notebooks 04 (observability) and 05 (EKF).
 
 Each compute function is pure (parameters -> dict of arrays and numbers) and is what the tests
-drive; the draw functions only plot a dict.
+drive; the draw functions only plot a dict. Notebook 05's panel drives Figure 10, whose data and
+drawing live below the widgets (sma_lab.estimation_studies.figure10_data,
+sma_lab.plotting.draw_figure10).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .. import estimation as es
 from .. import observability as ob
+from ..estimation_studies import figure10_data
 from ..model import StateSpaceModel
 from ..params import PAPER
+from ..plotting import draw_figure10
 from . import Panel
 
 
@@ -76,42 +79,6 @@ def observability_panel(**initial) -> Panel:
 
 
 # --- notebook 05 ---------------------------------------------------------------------------------
-def figure10_data(model: StateSpaceModel | None = None, seed: int = 0, r_std: float = 0.5,
-                  time_unit: str = "sample", q_std_T: float = es.PAPER_Q_STD[0],
-                  q_std_w: float = es.PAPER_Q_STD[1], q_scale: float = 1.0, r_scale: float = 1.0,
-                  T_guess: float = 20.0) -> dict:
-    """One run of the paper's EKF experiment: truth with noise (q_std_T [degC], q_std_w, r_std
-    [degC and N/m]), a filter tuned with Q_a = q_scale Q, R_a = r_scale R, started at
-    initial_state(T_guess). Returns the series of Figure 10 and the run's MSEs."""
-    model = StateSpaceModel() if model is None else model
-    noise = es.NoiseSpec.from_std(q_std_T, q_std_w, r_std, r_std, model.n_ops)
-    u = es.paper_excitation(model.thermal.Ts, time_unit=time_unit)
-    rec = es.simulate_truth(model, u, noise, seed=seed)
-    run = es.run_ekf(model, rec, noise=noise.scaled(q=q_scale, r=r_scale), x0=model.initial_state(T_guess))
-    return {"t": rec.t, "u": rec.u, "T": rec.T, "T_meas": rec.z[:, 0], "T_hat": run.T_hat,
-            "y": rec.w @ model.p, "y_meas": rec.z[:, 1], "y_hat": run.y_hat,
-            "w_err": np.linalg.norm(run.x_hat[:, 1:] - rec.w, axis=1),
-            "T_sd": np.sqrt(run.P[:, 0, 0]), "mse": es.mse_table(model, rec, run),
-            "nis_mean": float(run.nis.mean()), "nees_mean": float(run.nees.mean())}
-
-
-def draw_figure10(fig, d: dict) -> None:
-    c = {"truth": "0.15", "measured": "#9aa5b1", "estimate": "#d1495b"}
-    ax = fig.subplots(3, 1, sharex=True)
-    ax[0].plot(d["t"], d["T_meas"], ".", ms=2, color=c["measured"], label="measured")
-    ax[0].plot(d["t"], d["T"], color=c["truth"], lw=1.2, label="true")
-    ax[0].plot(d["t"], d["T_hat"], color=c["estimate"], lw=1, label="EKF")
-    ax[0].set(ylabel="T [degC]", title="(a) temperature")
-    ax[0].legend(loc="upper right", fontsize=8)
-    ax[1].plot(d["t"], d["y_meas"], ".", ms=2, color=c["measured"])
-    ax[1].plot(d["t"], d["y"], color=c["truth"], lw=1.2)
-    ax[1].plot(d["t"], d["y_hat"], color=c["estimate"], lw=1)
-    ax[1].set(ylabel="y [N/m]", title="(b) stiffness")
-    ax[2].plot(d["t"], d["w_err"], color=c["estimate"], lw=1)
-    ax[2].set(xlabel="t [s]", ylabel="|w_hat - w|", title="(c) operator-state error norm")
-    fig.tight_layout()
-
-
 def ekf_panel(**initial) -> Panel:
     """Widgets: true process/measurement noise, the filter's Q/R scaling, the initial guess."""
     import ipywidgets as w
