@@ -67,19 +67,20 @@ def _de(obj, low, high, P, iters, seed):
 
 
 ABLATION = "sma_lab_pso_without_differential_moves"  # run and reported, not ranked
+METHODS = {"sma_lab_pso": _ours, "pyswarms_GlobalBestPSO": _pyswarms, "scipy_differential_evolution": _de,
+           ABLATION: _ours_plain}
 
 
 class _Timed:
-    """The objective, counting evaluations and the seconds spent inside it."""
+    """The objective, adding up the seconds spent inside it (it counts its own evaluations)."""
 
     def __init__(self, obj):
-        self.obj, self.n_evals, self.seconds = obj, 0, 0.0
+        self.obj, self.seconds = obj, 0.0
 
     def __call__(self, Z):
         t0 = time.perf_counter()
         out = self.obj(Z)
         self.seconds += time.perf_counter() - t0
-        self.n_evals += 1 if np.ndim(Z) == 1 else len(Z)
         return out
 
 
@@ -90,16 +91,14 @@ def _compare(obj, low, high, P, iters, seeds) -> tuple[dict, dict]:
     machine falls on all of them alike. Besides the wall time, the seconds each spends outside
     the objective (its own bookkeeping) are reported: at equal budgets the objective dominates.
     """
-    methods = {"sma_lab_pso": _ours, "pyswarms_GlobalBestPSO": _pyswarms, "scipy_differential_evolution": _de,
-               ABLATION: _ours_plain}
     res, pso_x = {"n_particles": P, "iters": iters, "budget_evals": P * (iters + 1), "optimisers": {}}, {}
-    runs = {name: {"costs": [], "walls": [], "evals": [], "overhead": []} for name in methods}
+    runs = {name: {"costs": [], "walls": [], "evals": [], "overhead": []} for name in METHODS}
     skipped = {}
     for s in seeds:
-        for name, fn in methods.items():
+        for name, fn in METHODS.items():
             if name in skipped:
                 continue
-            timed = _Timed(obj)
+            timed, evals0 = _Timed(obj), obj.n_evals
             t0 = time.perf_counter()
             try:
                 c, x = fn(timed, low, high, P, iters, s)
@@ -110,11 +109,11 @@ def _compare(obj, low, high, P, iters, seeds) -> tuple[dict, dict]:
             r = runs[name]
             r["costs"].append(c)
             r["walls"].append(wall)
-            r["evals"].append(timed.n_evals)
+            r["evals"].append(obj.n_evals - evals0)
             r["overhead"].append(wall - timed.seconds)
             if name == "sma_lab_pso":
                 pso_x[s] = x
-    for name in methods:
+    for name in METHODS:
         if name in skipped:
             res["optimisers"][name] = {"skipped": skipped[name]}
             continue
@@ -152,8 +151,7 @@ def _bookkeeping(P, iters, d, seeds) -> dict:
 
     low, high = np.zeros(d), np.ones(d)
     out = {}
-    for name, fn in (("sma_lab_pso", _ours), ("pyswarms_GlobalBestPSO", _pyswarms),
-                     ("scipy_differential_evolution", _de), (ABLATION, _ours_plain)):
+    for name, fn in METHODS.items():
         walls = []
         try:
             for s in seeds:

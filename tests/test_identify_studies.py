@@ -44,6 +44,15 @@ def test_seed_spread_flags_a_parameter_held_at_the_top_of_the_box(record):
     assert sp.spread_all[8] == 0.0  # rho is held fixed
 
 
+def test_a_fit_records_the_box_it_searched(record):
+    T, y = record
+    opts = idf.PSOOptions(n_particles=10, iters=2)
+    f = idf.fit(T, y, "gpi", fixed=idf.PAPER_FIXED, options=opts)
+    assert f.bounds == idf.bounds_preset((T.min(), T.max()), (y.min(), y.max()), rho=10.0)
+    narrow = idf.Bounds.from_dict({**f.bounds.as_dict(), "c": (0.0, 0.01)})
+    assert idf.fit(T, y, "gpi", fixed=idf.PAPER_FIXED, options=opts, bounds=narrow).bounds == narrow
+
+
 def test_seed_spread_needs_two_seeds(record):
     T, y = record
     with pytest.raises(ValueError, match="2 seeds"):

@@ -20,7 +20,8 @@ class FitResult:
     """A fitted model: name, parameters, Table 2 metrics on the fitted data, and how it was got.
 
     cost_pso / cost: MSE after the swarm / after refinement (equal when not refined); history:
-    the swarm's best cost per iteration; wall_s: {"pso", "refine"} seconds.
+    the swarm's best cost per iteration; wall_s: {"pso", "refine"} seconds; bounds: the search
+    box the fit used (the data's preset unless one was given).
     """
 
     model: str
@@ -36,6 +37,7 @@ class FitResult:
     eps: float | None = 1e-3
     fixed: dict = field(default_factory=dict)
     wall_s: dict = field(default_factory=dict)
+    bounds: Bounds | None = None
 
     def predict(self, T) -> np.ndarray:
         return model_for(self.params, self.n_ops, self.eps).simulate(T)
@@ -84,7 +86,7 @@ def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds
     params = HysteresisParams.from_array(obj.full(z))
     y_fit = model_for(params, n_ops, obj.eps).simulate(obj.T)
     return FitResult(model, params, fit_metrics(obj.y, y_fit), int(obj.T.size), seed, res.history,
-                     res.cost, cost, obj.n_evals, check_n_ops(n_ops), obj.eps, obj.fixed, wall)
+                     res.cost, cost, obj.n_evals, check_n_ops(n_ops), obj.eps, obj.fixed, wall, bounds)
 
 
 class HysteresisRegressor:

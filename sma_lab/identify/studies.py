@@ -16,7 +16,7 @@ import numpy as np
 from ..hysteresis import GPI, SGPI
 from ..params import HysteresisParams, check_eps
 from .fit import fit
-from .objective import SEARCH_NAMES, Bounds, bounds_preset, to_search
+from .objective import SEARCH_NAMES, Bounds, to_search
 from .refine import scaled_params
 
 
@@ -73,8 +73,8 @@ def seed_spread(T, y, seeds, *, options=None, fixed=None, bounds: Bounds | None 
                 best_tol: float = 0.01, **fit_kwargs) -> SeedSpread:
     """Fit the SGPI to (T [degC], y) once per seed (sma_lab.identify.fit) and measure the spread.
 
-    options, fixed, bounds and fit_kwargs go to ``fit``; bounds default to the preset of the data
-    (fit's own default, used here also to find the parameters that end at the box's top).
+    options, fixed, bounds and fit_kwargs go to ``fit``; bounds default to fit's (the preset of
+    the data), and the box the fits used is the one at_upper_bound looks at.
     """
     seeds = list(seeds)
     if len(seeds) < 2:
@@ -84,14 +84,12 @@ def seed_spread(T, y, seeds, *, options=None, fixed=None, bounds: Bounds | None 
     T, y = np.asarray(T, dtype=float), np.asarray(y, dtype=float)
     runs = [fit(T, y, "sgpi", fixed=fixed, bounds=bounds, options=options, seed=s, **fit_kwargs)
             for s in seeds]
-    if bounds is None:
-        rho = runs[0].fixed.get("rho")
-        bounds = bounds_preset((T.min(), T.max()), (y.min(), y.max()), runs[0].n_ops, rho)
+    box = runs[0].bounds
     P = np.array([r.params.to_array() for r in runs])
     costs = np.array([r.cost for r in runs])
     in_best = costs <= (1 + best_tol) * costs.min()
     fixed_names = set(runs[0].fixed)
     best = to_search(P[int(np.argmin(costs))])
-    at_top = [n for n, v, lo, hi in zip(SEARCH_NAMES, best, bounds.low, bounds.high, strict=True)
+    at_top = [n for n, v, lo, hi in zip(SEARCH_NAMES, best, box.low, box.high, strict=True)
               if n not in fixed_names and v >= hi - 0.01 * (hi - lo)]
     return SeedSpread(seeds, costs, P, in_best, _spread(P), _spread(P[in_best]), at_top)
