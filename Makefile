@@ -24,9 +24,12 @@ lab: $(STAMP)
 
 # The notebooks (the longest runs) go first and idle workers steal queued tests, so the long
 # runs do not end up queued behind each other at the end.
+# One BLAS thread per process: the tests run two workers and their notebook kernels on two cores,
+# and OpenBLAS's spinning threads on a busy machine made the small SVDs and solves 5-10x slower
+# (notebook 04's rank table: 8 s alone, 78 s beside another notebook, 8 s again with one thread).
 test: $(STAMP)
 	$(BIN)/ruff check sma_lab tests conftest.py
-	$(BIN)/python -m pytest -n $(JOBS) --dist worksteal --durations=25 --nbmake notebooks tests
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(BIN)/python -m pytest -n $(JOBS) --dist worksteal --durations=25 --nbmake notebooks tests
 
 reproduce: $(STAMP)
 	$(BIN)/sma-lab reproduce --out results

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import time
 from pathlib import Path
 from queue import Empty
@@ -33,6 +34,15 @@ async def _get_msg_in_slices(self, timeout: float | None = None):
 _channels.AsyncZMQSocketChannel.get_msg = _get_msg_in_slices
 
 
+# One BLAS thread per process (as `make test` sets): with two test workers and their kernels on two
+# cores, OpenBLAS's spinning threads made small linear algebra 5-10x slower. Kernels inherit it;
+# this process only if numpy is not imported yet.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+# Ctrl-C as at a terminal: a run started in the background by a non-interactive shell inherits SIGINT
+# ignored, and the interrupt tests (and the commands they start) would never see their signal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 # Every notebook kernel the tests start (nbmake, the exercise and grading tests) enforces the
 # course's figure rules: a cell fails when it draws an axis without a label or leaves a matplotlib
 # object as its value (sma_lab.viz.figcheck, docs/exercises.md). Kernels inherit the environment.

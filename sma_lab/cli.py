@@ -93,38 +93,10 @@ def _cmd_bench(args) -> int:
     return run.main(argv + (["--quick"] if args.quick else []))
 
 
-def load_rig_json(path):
-    """RigParams from a JSON object of its fields (missing ones take the defaults).
+def _load_rig(path):
+    from .plants.rig import load_rig_params
 
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        The JSON file.
-
-    Returns
-    -------
-    sma_lab.plants.rig.RigParams
-        The validated parameters; ValueError naming the file and the field otherwise.
-    """
-    from dataclasses import fields
-    from pathlib import Path
-
-    from .io import read_json
-    from .plants.rig import RigParams
-
-    path = Path(path)
-    d = read_json(path, "rig file")
-    if not isinstance(d, dict):
-        raise ValueError(f"{path}: expected a JSON object of RigParams fields")
-    names = {f.name for f in fields(RigParams)}
-    unknown = sorted(set(d) - names)
-    if unknown:
-        raise ValueError(f"{path}: unknown RigParams field(s) {', '.join(unknown)} "
-                         f"(known: {', '.join(sorted(names))})")
-    try:
-        return RigParams(**d)
-    except ValueError as e:
-        raise ValueError(f"{path}: {e}") from None
+    return load_rig_params(path)
 
 
 def _cmd_compare(args) -> int:
@@ -135,7 +107,7 @@ def _cmd_compare(args) -> int:
     # refuse before spending the run's time
     inputs = () if args.rig is None else (args.rig,)
     out = check_output_file(args.json, "--json", overwrite=args.force, inputs=inputs)
-    params = DEFAULT_RIG if args.rig is None else load_rig_json(args.rig)
+    params = DEFAULT_RIG if args.rig is None else _load_rig(args.rig)
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
     doc = {"rig": args.rig, **compare_summary(params, seed=args.seed, quick=args.quick, seeds=args.seeds,
@@ -157,7 +129,7 @@ def _cmd_tune(args) -> int:
     if args.plant in ("paper", "rig"):
         name, params, inputs = args.plant, None, ()
     else:
-        name, params, inputs = Path(args.plant).stem, load_rig_json(args.plant), (args.plant,)
+        name, params, inputs = Path(args.plant).stem, _load_rig(args.plant), (args.plant,)
         if name in ("paper", "rig"):
             raise ValueError(f"--plant {args.plant}: a rig file may not be named {name}.json")
     out = TUNING_DIR / f"{name}.json" if args.out is None else Path(args.out)
@@ -241,7 +213,7 @@ def _cmd_emulate(args) -> int:
     from .plants.rig import DEFAULT_RIG
 
     host, port = parse_listen(args.listen)
-    params = DEFAULT_RIG if args.rig is None else load_rig_json(args.rig)
+    params = DEFAULT_RIG if args.rig is None else _load_rig(args.rig)
     drop = args.drop or 0.0
     garble = args.garble or 0.0
     faults = Faults(drop_request=drop, drop_reply=drop, garble_request=garble, garble_reply=garble,

@@ -1,5 +1,6 @@
 """sma_lab._cache: entries keyed by arguments and source, damaged entries recomputed, off switch."""
 
+import os
 import pickle
 
 from sma_lab import _cache
@@ -43,3 +44,22 @@ def test_the_key_includes_the_source(tmp_path, monkeypatch):
     _cache.cached("t", "k", lambda: 1)
     monkeypatch.setattr(_cache, "source_digest", lambda: "another version of the code")
     assert _cache.cached("t", "k", lambda: 2) == 2
+
+
+def test_processes_starting_together_compute_an_entry_once(tmp_path):
+    import subprocess
+    import sys
+
+    # each process appends a line to a log when it computes; the computation takes 1 s, so the
+    # second process asks for the entry while the first still computes it
+    code = ("import sys, time; from sma_lab import _cache\n"
+            "def compute():\n"
+            "    open(sys.argv[1], 'a').write('computed\\n'); time.sleep(1.0); return 42\n"
+            "print(_cache.cached('t', 'k', compute))\n")
+    log = tmp_path / "log.txt"
+    env = {**os.environ, "SMA_LAB_CACHE": str(tmp_path / "cache")}
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(log)], env=env, stdout=subprocess.PIPE,
+                              text=True) for _ in range(3)]
+    outs = [p.communicate(timeout=60)[0].strip() for p in procs]
+    assert outs == ["42"] * 3
+    assert log.read_text().splitlines() == ["computed"]

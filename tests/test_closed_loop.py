@@ -92,10 +92,10 @@ def test_scenario_and_plant_sampling_periods_must_agree():
 
 
 @pytest.fixture(scope="module")
-def paper_mpc_record():  # the full default scenario: about 10 s
+def paper_mpc_record():  # the default staircase (Table 5's levels), 20 s per level
     setup = pl.paper_setup()
     ctrl = EKFMPC(StateSpaceModel(setup.preset), setup.noise)
-    return ctrl.settings, cl.run(ctrl, setup.plant_factory(), cl.Scenario())
+    return ctrl.settings, cl.run(ctrl, setup.plant_factory(), cl.Scenario(step_s=20.0))
 
 
 @pytest.mark.slow

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -350,3 +351,24 @@ def test_sensor_spec_carries_the_laser_noise_through_eq16():
     sigma_l = math.hypot(DEFAULT_RIG.laser_noise, DEFAULT_RIG.laser_res / math.sqrt(12))
     assert sens.y_std == pytest.approx(y_mid**2 / DEFAULT_RIG.F_load * sigma_l)
     assert (sens.T_std, sens.T_lag_s) == (DEFAULT_RIG.tc_noise, DEFAULT_RIG.tc_lag)
+
+
+def test_rig_files_load_through_one_reader_and_the_shipped_benches_differ_from_the_default(tmp_path):
+    import json
+
+    from sma_lab.plants.rig import SHIPPED_RIGS, load_rig_params, shipped_rig
+
+    root = Path(__file__).resolve().parents[1] / "sma_lab" / "data" / "rigs"
+    for name in SHIPPED_RIGS:
+        p = shipped_rig(name)
+        assert p == load_rig_params(root / f"{name}.json") and p != DEFAULT_RIG
+    with pytest.raises(ValueError, match="rig must be one of"):
+        shipped_rig("no_such_rig")
+    for text, what in [('{"d_wire": 0.0008, "colour": 1}', "unknown RigParams field.*colour"),
+                       ("[1, 2]", "expected a JSON object"), ('{"m_load": -1}', "m_load")]:
+        f = tmp_path / "bad.json"
+        f.write_text(text)
+        with pytest.raises(ValueError, match=what) as e:
+            load_rig_params(f)
+        assert str(f) in str(e.value)
+    assert json.loads((root / "thick_wire.json").read_text())  # the files themselves stay plain JSON

@@ -127,10 +127,10 @@ def test_tune_stores_a_document_that_loads_and_regenerates(tmp_path):
 
 
 def test_a_rig_file_becomes_sweep_knobs_even_when_its_bands_move_together():
-    from sma_lab.cli import load_rig_json
+    from sma_lab.plants.rig import load_rig_params
 
     for name in ("thick_wire", "slow_sensor"):
-        params = load_rig_json(str(tp.TUNING_DIR.parent / "rigs" / f"{name}.json"))
+        params = load_rig_params(str(tp.TUNING_DIR.parent / "rigs" / f"{name}.json"))
         knobs = tp.rig_knobs(params)
         pt = sweep.expand({"kind": "closed_loop", "fixed": {**knobs, "controller": "PID", "Kp": 0.1,
                                                             "Ti": 1.0}})

@@ -276,6 +276,67 @@ class RigParams:
 
 DEFAULT_RIG = RigParams()
 
+#: the example benches shipped with the package (sma_lab/data/rigs/<name>.json)
+SHIPPED_RIGS = ("thick_wire", "slow_sensor")
+
+
+def load_rig_params(path) -> RigParams:
+    """RigParams from a JSON object of its fields (missing ones take the defaults).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The JSON file.
+
+    Returns
+    -------
+    RigParams
+        The validated parameters; ValueError naming the file and the field otherwise.
+    """
+    from pathlib import Path
+
+    from ..io import read_json
+
+    path = Path(path)
+    return _rig_params(read_json(path, "rig file"), str(path))
+
+
+def shipped_rig(name: str) -> RigParams:
+    """The parameters of an example bench shipped with the package (SHIPPED_RIGS).
+
+    Parameters
+    ----------
+    name : str
+        One of SHIPPED_RIGS.
+
+    Returns
+    -------
+    RigParams
+        Its parameters (read from the installed package's data, so a wheel install has them).
+    """
+    import json
+    from importlib.resources import files
+
+    from .._checks import check_choice
+
+    check_choice("rig", name, SHIPPED_RIGS)
+    res = files("sma_lab.data").joinpath(f"rigs/{name}.json")
+    return _rig_params(json.loads(res.read_text(encoding="utf-8")), f"sma_lab/data/rigs/{name}.json")
+
+
+def _rig_params(d, where: str) -> RigParams:
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: expected a JSON object of RigParams fields")
+    names = {f.name for f in fields(RigParams)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ValueError(f"{where}: unknown RigParams field(s) {', '.join(unknown)} "
+                         f"(known: {', '.join(sorted(names))})")
+    try:
+        return RigParams(**d)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
+
 
 # --- Liang-Rogers kinetics ----------------------------------------------------------------------
 class LiangRogers:

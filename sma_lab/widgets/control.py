@@ -11,9 +11,6 @@ once per plant and cached, so a move takes well under 1.5 s after the first one 
 
 from __future__ import annotations
 
-import json
-from importlib.resources import files
-
 from .. import pipeline as pl
 from .._checks import check_choice
 from ..control.mpc import MPCSettings
@@ -55,10 +52,9 @@ def panel_setup(plant: str, seed: int = 0):
         elif plant == "rig":
             _SETUPS[key] = pl.rig_setup(seed=seed)
         else:
-            from ..plants.rig import RigParams
+            from ..plants.rig import shipped_rig
 
-            d = json.loads(files("sma_lab.data").joinpath(f"rigs/{plant}.json").read_text())
-            _SETUPS[key] = pl.rig_setup(RigParams(**d), seed=seed)
+            _SETUPS[key] = pl.rig_setup(shipped_rig(plant), seed=seed)
     return _SETUPS[key]
 
 
