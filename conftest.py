@@ -45,5 +45,6 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 # Every notebook kernel the tests start (nbmake, the exercise and grading tests) enforces the
 # course's figure rules: a cell fails when it draws an axis without a label or leaves a matplotlib
-# object as its value (sma_lab.viz.figcheck, docs/exercises.md). Kernels inherit the environment.
-os.environ.setdefault("PYTHONSTARTUP", str(Path(__file__).resolve().parent / "sma_lab/viz/kernel_startup.py"))
+# object as its value (sma_lab.viz.figcheck, docs/exercises.md). Kernels inherit the environment;
+# tests/kernel_startup.py runs those rules and leaves one slow optional import out.
+os.environ.setdefault("PYTHONSTARTUP", str(Path(__file__).resolve().parent / "tests" / "kernel_startup.py"))
