@@ -34,14 +34,19 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+# `jupyter lab`, started without the IRI grammar jsonschema would build at import (rfc3987_syntax,
+# ~4 s; the server validates no IRI; tests/kernel_startup.py does the same for the kernels)
+_LAB = ("import sys; sys.modules.setdefault('rfc3987_syntax', None); sys.argv[0] = 'jupyter-lab'; "
+        "from jupyterlab.labapp import main; sys.exit(main())")
+
+
 @contextmanager
 def jupyter_lab(root: Path, timeout: float = 90.0):
     """Start JupyterLab on 127.0.0.1 with a free port and a token; yield (base_url, token)."""
     port, token = free_port(), secrets.token_hex(16)
-    jupyter = Path(sys.executable).parent / "jupyter"
     log = open(root / ".jupyter-test.log", "w") if os.access(root, os.W_OK) else subprocess.DEVNULL
     proc = subprocess.Popen(
-        [str(jupyter), "lab", "--no-browser", "--ip=127.0.0.1", f"--port={port}",
+        [sys.executable, "-c", _LAB, "--no-browser", "--ip=127.0.0.1", f"--port={port}",
          f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={root}",
          "--LabApp.expose_app_in_browser=True",
          f"--LabApp.workspaces_dir={root / '.lab-workspaces'}",  # no tabs left over from other runs

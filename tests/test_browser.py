@@ -62,41 +62,50 @@ def _browser_or_skip():
 
 
 @pytest.mark.browser
-@pytest.mark.parametrize("name,slider", CASES, ids=[c[0] for c in CASES])
-def test_notebook_widget_changes_figure_in_a_real_browser(name, slider, tmp_path):
+def test_notebook_widgets_change_their_figures_in_a_real_browser(tmp_path):
+    """One JupyterLab server and one Chromium for every case (each notebook in its own tab)."""
     chromium = _browser_or_skip()
     from playwright.sync_api import sync_playwright
 
-    nb = ROOT / "notebooks" / f"{name}.ipynb"
-    assert nb.exists(), f"{nb} is missing"
     SHOTS.mkdir(parents=True, exist_ok=True)
     # the server works on a copy: JupyterLab autosaves, and the stored notebooks stay clean
     shutil.copytree(ROOT / "notebooks", tmp_path / "notebooks")
-    if name in PANEL_ONLY:
-        _panel_only(tmp_path / "notebooks" / f"{name}.ipynb")
+    for name, _ in CASES:
+        assert (ROOT / "notebooks" / f"{name}.ipynb").exists(), f"notebooks/{name}.ipynb is missing"
+        if name in PANEL_ONLY:
+            _panel_only(tmp_path / "notebooks" / f"{name}.ipynb")
     with jupyter_lab(tmp_path) as (base, token), sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
         try:
-            page = browser.new_page(viewport={"width": 1400, "height": 1000})
-            page.goto(f"{base}/lab/tree/notebooks/{name}.ipynb?token={token}")
-            run_all_cells(page)
-            assert not cell_errors(page), f"cells raised errors: {cell_errors(page)[:3]}"
-            before = image_sources(page)
-            assert before, "no figure was rendered"
-            move_slider(page, slider)
-            page.wait_for_function(
-                "(before) => { const now = [...document.querySelectorAll('.jp-OutputArea-output img')]"
-                ".map(e => e.src); return now.length > 0 && now.some(s => !before.includes(s)); }",
-                arg=before, timeout=60_000)
-            page.wait_for_timeout(1000)  # let the last key press's redraw finish
-            page.wait_for_function(WAIT_IDLE_JS, timeout=60_000)
-            page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=False)
-            assert image_sources(page) != before
-        except Exception:
-            try:
-                page.screenshot(path=str(SHOTS / f"{name}-failure.png"))
-            except Exception:
-                pass
-            raise
+            for name, slider in CASES:
+                _slider_changes_figure(browser, base, token, name, slider)
         finally:
             browser.close()
+
+
+def _slider_changes_figure(browser, base, token, name, slider):
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    try:
+        # a workspace per notebook: JupyterLab would otherwise reopen the previous tabs beside it
+        page.goto(f"{base}/lab/workspaces/{name}/tree/notebooks/{name}.ipynb?token={token}")
+        run_all_cells(page)
+        assert not cell_errors(page), f"{name}: cells raised errors: {cell_errors(page)[:3]}"
+        before = image_sources(page)
+        assert before, f"{name}: no figure was rendered"
+        move_slider(page, slider)
+        page.wait_for_function(
+            "(before) => { const now = [...document.querySelectorAll('.jp-OutputArea-output img')]"
+            ".map(e => e.src); return now.length > 0 && now.some(s => !before.includes(s)); }",
+            arg=before, timeout=60_000)
+        page.wait_for_timeout(1000)  # let the last key press's redraw finish
+        page.wait_for_function(WAIT_IDLE_JS, timeout=60_000)
+        page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=False)
+        assert image_sources(page) != before, f"{name}: the figure did not change"
+    except Exception:
+        try:
+            page.screenshot(path=str(SHOTS / f"{name}-failure.png"))
+        except Exception:
+            pass
+        raise
+    finally:
+        page.close()
