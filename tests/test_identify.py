@@ -291,3 +291,24 @@ def test_widget_panel_refits_when_a_control_moves(record):
     assert p.data["metrics"] == first["metrics"] and p.data["seed"] == 0
     p.controls["seed"].value = 3  # the seed is a control: another swarm, another path
     assert p.data["seed"] == 3 and not np.array_equal(p.data["history"], first["history"])
+
+
+def test_a_pso_snapshot_is_the_shorter_run():
+    from sma_lab.identify import PSOOptions, pso
+
+    def fun(x):  # a bumpy bowl in 3-D, evaluated for the whole swarm at once
+        return np.sum((x - 0.3) ** 2, axis=1) + 0.1 * np.sum(np.sin(9 * x) ** 2, axis=1)
+
+    low, high = -np.ones(3), np.ones(3)
+    opts = PSOOptions(n_particles=12, iters=40, stall_iters=1000)
+    short = pso(fun, low, high, opts, seed=4)
+    long = pso(fun, low, high, PSOOptions(n_particles=12, iters=80, stall_iters=1000), seed=4,
+               snapshots=(40,))
+    snap = long.snapshots[40]
+    assert np.array_equal(snap.x, short.x) and snap.cost == short.cost and snap.n_evals == short.n_evals
+    assert np.array_equal(snap.history, short.history) and np.array_equal(snap.pbest, short.pbest)
+    assert long.cost <= snap.cost and long.n_iters == 80
+    with pytest.raises(ValueError, match="snapshots must lie in"):
+        pso(fun, low, high, opts, snapshots=(40,))
+    with pytest.raises(ValueError, match="constant inertia"):
+        pso(fun, low, high, PSOOptions(iters=80, inertia_end=0.2), snapshots=(40,))

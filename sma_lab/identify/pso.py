@@ -83,7 +83,9 @@ class PSOOptions:
 class PSOResult:
     """x: best position, cost: its cost; history[j]: best cost after iteration j (0 = the initial
     swarm); n_evals: objective evaluations; stop: 'stall' or 'iters'; wall_s: seconds;
-    pbest, pbest_cost: every particle's best position (P, d) and cost (P,) at the end."""
+    pbest, pbest_cost: every particle's best position (P, d) and cost (P,) at the end;
+    snapshots: {iteration j: the PSOResult the same call with iters=j would have returned} for
+    the iterations asked for (pso's ``snapshots``)."""
 
     x: np.ndarray
     cost: float
@@ -94,6 +96,7 @@ class PSOResult:
     wall_s: float
     pbest: np.ndarray | None = None
     pbest_cost: np.ndarray | None = None
+    snapshots: dict | None = None
 
 
 def _keep_inside(x, v, low, high, boundary):
@@ -122,12 +125,15 @@ def _differential_moves(x, x_new, v, pbest, g, vmax, low, high, o, rng):
     return x_new, v
 
 
-def pso(fun, low, high, options: PSOOptions | None = None, seed=0, x0=None) -> PSOResult:
+def pso(fun, low, high, options: PSOOptions | None = None, seed=0, x0=None, snapshots=()) -> PSOResult:
     """Minimise fun over the box [low, high] with a global-best particle swarm.
 
     fun maps positions (P, d) to costs (P,) in one call (the swarm is evaluated as a batch).
     seed: an int or a numpy Generator; x0: optional (m, d) positions placed in the initial swarm
-    (the rest is uniform in the box).
+    (the rest is uniform in the box). snapshots: iterations j < options.iters at which to keep
+    the result a run with iters=j would give (PSOResult.snapshots): one run answers "what do
+    twice the iterations buy" without repeating the first half. Only with a constant inertia
+    (inertia_end None): a falling inertia depends on the total, so a shorter run differs.
     """
     from tqdm.auto import tqdm
 
@@ -135,6 +141,13 @@ def pso(fun, low, high, options: PSOOptions | None = None, seed=0, x0=None) -> P
     if low.ndim != 1 or low.shape != high.shape or not np.all(low < high):
         raise ValueError("pso: low and high must be 1-D of equal length with low < high everywhere")
     o = PSOOptions() if options is None else options
+    snapshots = sorted({int(j) for j in snapshots})
+    if snapshots and (snapshots[0] < 1 or snapshots[-1] >= o.iters):
+        raise ValueError(f"pso: snapshots must lie in [1, {o.iters - 1}] iterations, got {snapshots}")
+    if snapshots and o.inertia_end is not None:
+        raise ValueError("pso: snapshots need a constant inertia (inertia_end None): a falling inertia "
+                         "follows the total number of iterations")
+    kept = {}
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     t0 = time.perf_counter()
     width = high - low
@@ -176,6 +189,15 @@ def pso(fun, low, high, options: PSOOptions | None = None, seed=0, x0=None) -> P
         if stall >= o.stall_iters:
             stop = "stall"
             break
+        if it + 1 in snapshots:
+            kept[it + 1] = PSOResult(pbest[g].copy(), float(pcost[g]), np.array(history), n_evals,
+                                     len(history) - 1, "iters", time.perf_counter() - t0, pbest.copy(),
+                                     pcost.copy())
     bar.close()
-    return PSOResult(pbest[g].copy(), float(pcost[g]), np.array(history), n_evals, len(history) - 1,
-                     stop, time.perf_counter() - t0, pbest, pcost)
+    for j in snapshots:  # a run that stalled first: the shorter run would have stalled there too
+        kept.setdefault(j, None)
+    res = PSOResult(pbest[g].copy(), float(pcost[g]), np.array(history), n_evals, len(history) - 1,
+                    stop, time.perf_counter() - t0, pbest, pcost)
+    if snapshots:
+        res.snapshots = {j: (r if r is not None else res) for j, r in kept.items()}
+    return res
