@@ -339,7 +339,7 @@ def make_controller(p: dict, setup, tuning=None):
     from .control.pid import PIDGains, StiffnessPID
     from .models.statespace import StateSpaceModel
     from .pipeline import MPC_SETTINGS as pl_settings
-    from .pipeline import mpc_defaults
+    from .pipeline import mpc_defaults, mpc_noise
 
     name = p["controller"]
     if name in MPC_CONTROLLERS:
@@ -351,7 +351,9 @@ def make_controller(p: dict, setup, tuning=None):
         for knob in ("disturbance", "q_d", "drive"):
             if p.get(knob) is not None:
                 kw[knob] = p[knob]
-        return EKFMPC(model, setup.noise, kw.pop("settings"), setup.limits, **kw)
+        # the pipeline's filter noise (pipeline.mpc_noise: on a rig with a disturbance state, R_a is the
+        # sensors' noise, not the identification residuals): the controller compare() scores
+        return EKFMPC(model, mpc_noise(setup, kw["disturbance"]), kw.pop("settings"), setup.limits, **kw)
     if name == "Feedforward":
         from .tuning_protocol import feedforward_options
 

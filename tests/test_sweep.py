@@ -292,3 +292,18 @@ def test_viz_draws_heatmap_and_intervals():
     fig = new_figure()
     draw_intervals(fig, sweep.summarize(t, ["controller", "noise_scale"]), "noise_scale")
     assert len(fig.axes[0].lines) + len(fig.axes[0].collections) >= 2
+
+
+def test_a_sweep_point_runs_the_controller_the_comparison_scores():
+    # the tuning protocol tunes through the sweep and `compare` scores pipeline.make_ekf_mpc: on a
+    # rig both must hold the same filter (R_a from the sensors, not the identification residuals)
+    from sma_lab import pipeline as pl
+
+    setup = pl.rig_setup()
+    p = sweep.expand({"fixed": {"plant": "rig", "controller": "EKF-MPC"}})[0].params
+    ours, theirs = sweep.make_controller(p, setup), pl.make_ekf_mpc(setup)
+    assert np.array_equal(ours.noise.R, theirs.noise.R) and np.array_equal(ours.noise.Q, theirs.noise.Q)
+    assert ours.settings == theirs.settings and (ours.disturbance, ours.q_d, ours.drive) == \
+        (theirs.disturbance, theirs.q_d, theirs.drive)
+    assert not np.array_equal(ours.noise.R[:2, :2] if ours.noise.R.ndim == 2 else ours.noise.R,
+                              setup.noise.R)  # the residual variance is not what the filter uses
