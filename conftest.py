@@ -49,38 +49,3 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 # tests/kernel_startup.py runs those rules and leaves one slow optional import out.
 os.environ.setdefault("PYTHONSTARTUP", str(Path(__file__).resolve().parent / "tests" / "kernel_startup.py"))
 
-
-# --- scheduling: the notebooks split over the workers ----------------------------------------------
-# `make test` runs pytest-xdist's worksteal scheduler: each worker first gets a contiguous block of
-# the collected items, and an idle worker steals from the *end* of a busy one's block. The notebooks
-# come first in the collection, so one worker got them all (9-10 min of runs in a row, the critical
-# path of the whole suite). Their rough durations here (seconds on the 2-core machine, `make test`
-# --durations) spread them over the workers' blocks, longest first onto the least loaded; each block
-# starts with its notebooks. Anything not listed keeps its place; a wrong estimate only costs balance.
-NOTEBOOK_SECONDS = {"06_mpc_vs_pid": 180, "07_robustness": 115, "05_ekf": 105, "03_pso_identification": 90,
-                    "04_observability": 20, "01b_pi_lab": 17, "02_gpi_vs_sgpi": 16, "00_start_here": 12,
-                    "01_thermal_model": 10}
-
-
-def pytest_collection_modifyitems(config, items):
-    workers = getattr(config, "workerinput", {}).get("workercount")
-    if not workers or workers < 2 or config.getoption("dist", None) != "worksteal":
-        return
-    notebooks = [it for it in items if it.path.suffix == ".ipynb"]
-    rest = [it for it in items if it.path.suffix != ".ipynb"]
-    groups, load = [[] for _ in range(workers)], [0.0] * workers
-    for it in sorted(notebooks, key=lambda it: -NOTEBOOK_SECONDS.get(it.path.stem, 0)):
-        i = load.index(min(load))
-        groups[i].append(it)
-        load[i] += NOTEBOOK_SECONDS.get(it.path.stem, 0)
-    # the blocks as the scheduler cuts them: block i gets remaining // (workers - i) items
-    ordered, left = [], len(items)
-    for i in range(workers):
-        size = left // (workers - i)
-        take = max(0, size - len(groups[i]))
-        ordered += groups[i] + rest[:take]
-        rest = rest[take:]
-        left -= size
-    ordered += rest
-    assert len(ordered) == len(items)
-    items[:] = ordered

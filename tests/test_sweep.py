@@ -305,5 +305,4 @@ def test_a_sweep_point_runs_the_controller_the_comparison_scores():
     assert np.array_equal(ours.noise.R, theirs.noise.R) and np.array_equal(ours.noise.Q, theirs.noise.Q)
     assert ours.settings == theirs.settings and (ours.disturbance, ours.q_d, ours.drive) == \
         (theirs.disturbance, theirs.q_d, theirs.drive)
-    assert not np.array_equal(ours.noise.R[:2, :2] if ours.noise.R.ndim == 2 else ours.noise.R,
-                              setup.noise.R)  # the residual variance is not what the filter uses
+    assert not np.array_equal(ours.noise.R, setup.noise.R)  # the residuals' variance is not what it uses
