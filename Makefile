@@ -15,7 +15,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,cluster]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,cluster,fast]"
 	@touch $(STAMP)
 
 lab: $(STAMP)
@@ -35,7 +35,7 @@ reproduce: $(STAMP)
 	$(BIN)/sma-lab reproduce --out results
 
 bench: $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[dev,cluster,bench]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,cluster,fast,bench]"
 	$(BIN)/sma-lab bench --out benchmarks/results
 
 student: $(STAMP)

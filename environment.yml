@@ -27,6 +27,7 @@ dependencies:
   - pandas>=2.1
   - pyarrow>=14
   - bokeh>=3.1
+  - numba>=0.59
   - pip
   - pip:
       - filterpy>=1.4.5

@@ -110,3 +110,47 @@ def test_bad_inputs_are_named():
         SGPI(PAPER.hysteresis).simulate(np.array([20.0, np.nan]))
     with pytest.raises(ValueError, match="1-D"):
         SGPI(PAPER.hysteresis).simulate(np.ones((2, 2)))
+
+
+# --- the compiled loops (sma_lab.models._compiled, the `fast` extra) ----------------------------
+def _without_compiled(monkeypatch, fn):
+    from sma_lab.models import _compiled
+
+    with monkeypatch.context() as m:
+        m.setattr(_compiled, "_kernel", None)
+        m.setattr(_compiled, "_sens_kernel", None)
+        assert not _compiled.available()
+        return fn()
+
+
+@pytest.mark.parametrize("eps", [None, 1e-3, 0.05])
+@pytest.mark.parametrize("batched", [False, True])
+@pytest.mark.parametrize("from_w0", [False, True])
+def test_the_compiled_simulation_gives_the_numpy_loops_numbers_to_the_last_bit(monkeypatch, eps, batched,
+                                                                                from_w0):
+    pytest.importorskip("numba")
+    from sma_lab.models import _compiled
+    from sma_lab.models.hysteresis import temperature_path
+
+    assert _compiled.available()
+    rng = np.random.default_rng(3)
+    theta = PAPER.hysteresis.to_array() * (1 + 0.05 * rng.standard_normal((6, 11)))
+    params = theta if batched else theta[0]
+    model = GPI(params, 11) if eps is None else SGPI(params, 11, eps)
+    T = temperature_path([20, 110, 50, 90, 60, 80, 20], 0.3)
+    w0 = model.initial_state(45.0) if from_w0 else None
+    fast = model.simulate(T, w0=w0, return_states=True)
+    ref = _without_compiled(monkeypatch, lambda: model.simulate(T, w0=w0, return_states=True))
+    for a, b in zip(fast, ref, strict=True):
+        assert a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_the_compiled_sensitivities_give_the_numpy_loops_numbers_to_the_last_bit(monkeypatch):
+    pytest.importorskip("numba")
+    from sma_lab.identify.refine import sgpi_sensitivity
+    from sma_lab.models.hysteresis import temperature_path
+
+    T = temperature_path([20, 110, 50, 90, 60, 80, 20], 0.3)
+    fast = sgpi_sensitivity(PAPER.hysteresis, T)
+    ref = _without_compiled(monkeypatch, lambda: sgpi_sensitivity(PAPER.hysteresis, T))
+    assert all(np.array_equal(a, b) for a, b in zip(fast, ref, strict=True))

@@ -341,13 +341,14 @@ class MPCProblem:
         span = self.u_max - self.u_min
         targets = [self.u_max, 0.5 * (self.u_min + self.u_max), self.u_min]
         targets += [u_prev + f * span for f in (-0.1, -0.03, 0.03, 0.1)]  # small moves: a dead zone's edge
+        lo, hi = self.du_min, self.du_max
         for target in targets:
             target = min(max(target, self.u_min), self.u_max)
-            du, u = np.zeros(self.nz), float(u_prev)
+            du, u = [0.0] * self.nz, float(u_prev)
             for i in range(self.Nc):
-                step = float(np.clip(target - u, self.du_min, self.du_max))
+                step = min(max(target - u, lo), hi)  # plain floats: np.clip costs ~100x more here
                 du[i], u = step, u + step
-            out.append(du)
+            out.append(np.array(du))
         return out
 
     def best_start(self, z_shift, p) -> tuple:

@@ -331,8 +331,7 @@ class SGPIEKF(ExtendedKalmanFilter):
         u : float
             Input u = I^2 [A^2] held over the last sample.
         """
-        self.F = self.model.jacobian(self.x, u)
-        self.x = self.model.step(self.x, u)
+        self.x, self.F = self.model.step_and_jacobian(self.x, u)
 
     def predict(self, u=0.0) -> None:
         """Time update (x and P) with the input held over the last sample.

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._checks import check_eps, check_n_ops
+from ..models import _compiled
 from ..models.hysteresis import SGPI, as_theta, envelopes, play_step_derivatives
 from ..params import HysteresisParams
 from .objective import Bounds, Objective, from_search
@@ -51,11 +52,14 @@ def sgpi_sensitivity(params, T, n_ops: int = 11, eps: float = 1e-3):
     G[:, :, 0:4] = A[:, :, None] * np.column_stack([tf, sf * T, sf, one])[:, None, :]  # gamma_f(a0..a3)
     G[:, :, 4:8] = B[:, :, None] * np.column_stack([tl, sl * T, sl, one])[:, None, :]  # gamma_l(b0..b3)
     G[:, :, 10] = (B - A) * idx  # r_i = c (i - 1) enters both inputs
-    S = np.zeros((n_ops, 11))
-    pS = np.empty((T.size, 11))
-    for k in range(T.size):
-        S = lam[k][:, None] * S + G[k]
-        pS[k] = p @ S
+    if _compiled.available():  # the same recursion compiled (sma_lab.models._compiled)
+        pS = p @ _compiled.sensitivity_loop(lam, G)
+    else:
+        S = np.zeros((n_ops, 11))
+        pS = np.empty((T.size, 11))
+        for k in range(T.size):
+            S = lam[k][:, None] * S + G[k]
+            pS[k] = p @ S
     dp = np.zeros((n_ops, 11))
     dp[:, 8], dp[:, 9], dp[:, 10] = p / rho, -r * p, -tau * idx * p
     return y, pS + w @ dp

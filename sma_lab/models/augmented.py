@@ -232,6 +232,23 @@ class AugmentedModel(StateSpaceModel):
         """
         return np.asarray(self.casadi().jac_f(self._x(x), float(u)))
 
+    def step_and_jacobian(self, x, u):
+        """(step(x, u), jacobian(x, u)): the base model's fused shortcut does not apply here.
+
+        Parameters
+        ----------
+        x : array_like
+            State (nx,).
+        u : float
+            Input [A^2].
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            (x(k+1) (nx,), F (nx, nx)).
+        """
+        return self.step(x, u), self.jacobian(x, u)
+
     def initial_state(self, T0: float | None = None, d0: float = 0.0):
         """x0 = [T0, w(T0), (T0), (d0), (d0)]: the disturbances start at d0.
 

@@ -13,12 +13,14 @@ numpy model and the CasADi model (sma_lab.models.statespace).
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
 
 from .._checks import check_eps, check_n_ops, check_number
 from ..params import HYSTERESIS_NAMES, HysteresisParams
+from . import _compiled
 
 NP_OPS = SimpleNamespace(tanh=np.tanh, sqrt=np.sqrt, exp=np.exp, max=np.maximum, min=np.minimum)
 
@@ -53,8 +55,14 @@ def envelopes(theta, T, ops=NP_OPS):
 
 def envelope_slopes(theta, T, ops=NP_OPS):
     """d gamma_f/dT and d gamma_l/dT [1/degC]."""
-    a0, a1, a2, _, b0, b1, b2, _ = theta[:8]
-    return (a0 * a1 * (1 - ops.tanh(a1 * T + a2) ** 2), b0 * b1 * (1 - ops.tanh(b1 * T + b2) ** 2))
+    return envelopes_and_slopes(theta, T, ops)[2:]
+
+
+def envelopes_and_slopes(theta, T, ops=NP_OPS):
+    """gamma_f, gamma_l and their slopes at T, each tanh evaluated once (the EKF needs all four)."""
+    a0, a1, a2, a3, b0, b1, b2, b3 = theta[:8]
+    th_f, th_l = ops.tanh(a1 * T + a2), ops.tanh(b1 * T + b2)
+    return a0 * th_f + a3, b0 * th_l + b3, a0 * a1 * (1 - th_f ** 2), b0 * b1 * (1 - th_l ** 2)
 
 
 def thresholds(c, n_ops: int):
@@ -89,16 +97,23 @@ def play_step_derivatives(gf, gl, dgf, dgl, r, w, eps):
 
     lambda_i in (0, 1) is the paper's "stiffness retention rate".
     """
+    return play_step_and_derivatives(gf, gl, dgf, dgl, r, w, eps)[1:]
+
+
+def play_step_and_derivatives(gf, gl, dgf, dgl, r, w, eps):
+    """(w_next, d w_next/dT, d w_next/dw) of the SGPI step from one set of intermediates: the
+    same numbers as play_step and play_step_derivatives, at half the cost of calling both."""
     lo = gl + r
     s1 = np.sqrt((lo - w) ** 2 + eps**2)
-    m = 0.5 * (lo + w - s1)
+    m = 0.5 * (lo + w - s1)  # smin(lo, w)
     hi = gf - r
     s2 = np.sqrt((hi - m) ** 2 + eps**2)
+    w_next = 0.5 * (hi + m + s2)  # smax(hi, m)
     dmax_dhi = 0.5 * (1 + (hi - m) / s2)
     dmax_dm = 0.5 * (1 - (hi - m) / s2)
     dmin_dlo = 0.5 * (1 - (lo - w) / s1)
     dmin_dw = 0.5 * (1 + (lo - w) / s1)
-    return dmax_dhi * dgf + dmax_dm * dmin_dlo * dgl, dmax_dm * dmin_dw
+    return w_next, dmax_dhi * dgf + dmax_dm * dmin_dlo * dgl, dmax_dm * dmin_dw
 
 
 # --- the models -------------------------------------------------------------------------------
@@ -150,6 +165,10 @@ class GPI:
         return envelopes(self._theta_cols, np.asarray(T, dtype=float))
 
     def _T(self, T):
+        if isinstance(T, float):  # one temperature (numpy's float64 too): the per-sample case, kept cheap
+            if not math.isfinite(T):
+                raise ValueError("temperature input T contains NaN or inf")
+            return T
         T = np.asarray(T, dtype=float)
         if not np.all(np.isfinite(T)):
             raise ValueError("temperature input T contains NaN or inf")
@@ -234,6 +253,17 @@ class GPI:
         gf, gl = envelopes(self._theta_cols, T if self.batch is None else T[None, :])
         w = self.initial_state(T[0]) if w0 is None else np.asarray(w0, dtype=float)
         K = T.size
+        k0 = 0 if w0 is not None else 1  # without w0, w_0 = initial_state(T[0]) is the first sample's
+        if _compiled.available():  # the same loop compiled (sma_lab.models._compiled): same numbers
+            P = 1 if self.batch is None else self.batch
+            states = np.empty((K, P, self.n_ops))
+            states[0] = w
+            gf2, gl2 = (g.reshape(K, 1) if self.batch is None else g.T for g in (gf, gl))
+            w_all = np.broadcast_to(w, (P, self.n_ops)).copy()
+            _compiled.play_loop(gf2, gl2, self.r.reshape(P, self.n_ops), w_all, self.eps, states, k0)
+            if self.batch is None:
+                states = states[:, 0]
+            return self._outputs(states, return_states)
         states = np.empty((K,) + w.shape)
         for k in range(K):
             if k > 0 or w0 is not None:
@@ -242,6 +272,10 @@ class GPI:
                 else:
                     w = play_step(gf[:, k : k + 1], gl[:, k : k + 1], self.r, w, self.eps)
             states[k] = w
+        return self._outputs(states, return_states)
+
+    def _outputs(self, states, return_states: bool):
+        """simulate's outputs from its states (K, n) or (K, P, n)."""
         y = np.sum(self.p * states, axis=-1)  # (K,) or (K, P)
         if self.batch is not None:
             y = y.T
@@ -286,10 +320,26 @@ class SGPI(GPI):
             (d w_next/dT [1/degC], d w_next/dw), each shaped like w (the second is the diagonal
             of the Jacobian: the retention rates lambda_i in (0, 1)).
         """
+        return self.step_and_derivatives(T, w)[1:]
+
+    def step_and_derivatives(self, T, w):
+        """step(T, w) and step_derivatives(T, w) in one pass (the EKF's prediction needs both).
+
+        Parameters
+        ----------
+        T : float or array_like
+            Temperature [degC].
+        w : array_like
+            Operator states.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            (w_next, d w_next/dT [1/degC], d w_next/dw), each shaped like w.
+        """
         T = self._T(T)
-        gf, gl = envelopes(self._theta_cols, T)
-        dgf, dgl = envelope_slopes(self._theta_cols, T)
-        return play_step_derivatives(gf, gl, dgf, dgl, self.r, np.asarray(w, dtype=float), self.eps)
+        gf, gl, dgf, dgl = envelopes_and_slopes(self._theta_cols, T)
+        return play_step_and_derivatives(gf, gl, dgf, dgl, self.r, np.asarray(w, dtype=float), self.eps)
 
 
 def model_for(params, n_ops: int = 11, eps: float | None = 1e-3):

@@ -29,7 +29,8 @@ class StateSpaceModel:
 
     Notes
     -----
-    Verbs: f(x), step(x, u), h(x), jacobian(x) (= df/dx), initial_state(T0), and casadi() for
+    Verbs: f(x), step(x, u), h(x), jacobian(x) (= df/dx), step_and_jacobian(x, u),
+    initial_state(T0), and casadi() for
     the same model as CasADi functions. Units: T [degC], u = I^2 [A^2], y [N/m].
     """
 
@@ -139,13 +140,34 @@ class StateSpaceModel:
         numpy.ndarray
             F (nx, nx).
         """
+        return self.step_and_jacobian(x, u)[1]
+
+    def step_and_jacobian(self, x, u):
+        """step(x, u) and jacobian(x, u) from one evaluation of the operators (the EKF's
+        prediction needs both every sample).
+
+        Parameters
+        ----------
+        x : array_like
+            State (nx,).
+        u : float
+            Input u = I^2 [A^2] held over the sample.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            (x(k+1) (nx,), F = df/dx (nx, nx)).
+        """
         x = self._x(x)
-        dT, lam = self.sgpi.step_derivatives(x[0], x[1:])
+        w_next, dT, lam = self.sgpi.step_and_derivatives(x[0], x[1:])
+        x_next = np.empty(self.nx)
+        x_next[0] = self.thermal.a_c * x[0] + self.thermal.c_c
+        x_next[1:] = w_next
         F = np.zeros((self.nx, self.nx))
         F[0, 0] = self.thermal.a_c
         F[1:, 0] = dT
         F[1:, 1:] = np.diag(lam)
-        return F
+        return x_next + self.B * float(u), F
 
     def initial_state(self, T0: float | None = None):
         """x0 = [T0, w(T0)] with the virgin operator state at T0.
