@@ -91,7 +91,8 @@ def cached(name: str, key, compute):
         try:
             from .io import atomic_write_bytes
 
-            atomic_write_bytes(path, pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL), overwrite=True)
+            atomic_write_bytes(path, pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL), overwrite=True,
+                               result=False)
         except OSError:  # a read-only home or a full disk only costs the next run the time
             pass
     return value

@@ -423,7 +423,7 @@ def _temp_beside(path: Path) -> tuple[int, Path]:
     raise FileExistsError(f"{path.parent}: could not create a temporary file")
 
 
-def atomic_write_bytes(path, data: bytes, overwrite: bool = False) -> Path:
+def atomic_write_bytes(path, data: bytes, overwrite: bool = False, result: bool = True) -> Path:
     """Write bytes to path through a temporary file and an atomic rename.
 
     A crash mid-write never leaves a half-written file; the temporary file (hidden, next to the
@@ -439,6 +439,10 @@ def atomic_write_bytes(path, data: bytes, overwrite: bool = False) -> Path:
         Its content.
     overwrite : bool
         Replace an existing file (FileExistsError otherwise).
+    result : bool
+        Count the file among the command's results (writes_completed; default True). False for
+        the kit's own cache entries: an interrupted command that only cached an identification has
+        still written nothing of the user's.
 
     Returns
     -------
@@ -464,7 +468,7 @@ def atomic_write_bytes(path, data: bytes, overwrite: bool = False) -> Path:
                 fh.flush()
                 os.fsync(fh.fileno())
             os.replace(tmp, path)
-            _WRITES[0] += 1
+            _WRITES[0] += 1 if result else 0
         except BaseException:
             try:
                 os.unlink(tmp)

@@ -117,8 +117,7 @@ def _without_compiled(monkeypatch, fn):
     from sma_lab.models import _compiled
 
     with monkeypatch.context() as m:
-        m.setattr(_compiled, "_kernel", None)
-        m.setattr(_compiled, "_sens_kernel", None)
+        m.setattr(_compiled, "_kernels", lambda: None)
         assert not _compiled.available()
         return fn()
 

@@ -404,7 +404,8 @@ def test_a_million_row_file_is_decimated_with_a_message_in_bounded_memory(tmp_pa
     block = "".join(f"{a:.3f},{b:.6f}\n" for a, b in zip(T, y, strict=True))
     f = tmp_path / "big.csv"
     f.write_text("Temperature,Strain\n" + block * (n // period))
-    out = tmp_path / "o.json"
+    small = tmp_path / "small.csv"  # the same fit on a file of MAX_FIT_ROWS rows: the baseline
+    small.write_text("Temperature,Strain\n" + "".join(block.splitlines(keepends=True)[:MAX_FIT_ROWS]))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     # the child reports its own peak resident memory (VmHWM: this process image only, not the
     # test runner it was forked from)
@@ -412,17 +413,24 @@ def test_a_million_row_file_is_decimated_with_a_message_in_bounded_memory(tmp_pa
             "print(open('/proc/self/status').read(), file=sys.stderr); sys.exit(rc)")
     if not Path("/proc/self/status").exists():
         pytest.skip("needs Linux's /proc to read the peak memory")
-    r = subprocess.run([sys.executable, "-c", code, *_fit(f, out, "--model", "gpi")], env=env,
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    peaks, stdout = {}, {}
+    for name, path in (("small", small), ("big", f)):
+        argv = _fit(path, tmp_path / f"{name}.json", "--model", "gpi")
+        r = subprocess.run([sys.executable, "-c", code, *argv], env=env, capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr
+        peaks[name], stdout[name] = int(r.stderr.split("VmHWM:")[1].split()[0]) / 1024, r.stdout
     step = n // MAX_FIT_ROWS
     assert f"{n} rows, more than --max-rows {MAX_FIT_ROWS}: fitting one row in {step} ({MAX_FIT_ROWS} rows)" \
-        in r.stdout
-    doc = json.loads(out.read_text())
+        in stdout["big"]
+    doc = json.loads((tmp_path / "big.json").read_text())
     assert doc["n_samples"] == MAX_FIT_ROWS and doc["rows_in_file"] == n and doc["row_step"] == step
-    peak_mb = int(r.stderr.split("VmHWM:")[1].split()[0]) / 1024
-    print(f"peak resident memory of `sma-lab fit` on {n} rows: {peak_mb:.0f} MB")
-    assert peak_mb < 150  # 8 bytes per number; the unbounded fit passed 7.9 GB
+    extra = peaks["big"] - peaks["small"]
+    print(f"peak resident memory of `sma-lab fit`: {peaks['big']:.0f} MB on {n} rows, "
+          f"{peaks['small']:.0f} MB on {MAX_FIT_ROWS}")
+    # what the file's size costs, beside the libraries' fixed ~100-250 MB (numba's LLVM among them):
+    # the million rows as two float columns are 16 MB; the unbounded fit took 7.9 GB
+    assert extra < 50
 
 
 def test_a_long_fit_shows_a_progress_bar_on_a_terminal():

@@ -22,11 +22,6 @@ import math
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # numba is optional: GPI.simulate falls back to its numpy loop
-    numba = None
-
 
 def _play_loop(gf, gl, r, w, eps2, smooth, states, k0):
     """states[k] = w after the play step of sample k, for k = k0..K-1 (w updated in place).
@@ -67,25 +62,72 @@ def _sensitivity_loop(lam, G, S_all):
                 S_all[k, i, j] = s
 
 
-_jit = numba.njit(cache=True, nogil=True) if numba is not None else None
-_kernel = _jit(_play_loop) if numba is not None else None
-_sens_kernel = _jit(_sensitivity_loop) if numba is not None else None
+_COMPILED: list = []  # [(play kernel, sensitivity kernel) or None], filled on first use
+
+
+def _kernels():
+    """The compiled kernels, or None without numba. numba (and its LLVM, some 100 MB) is imported
+    on the first simulation, not with the package: most commands and many kernels never simulate."""
+    if not _COMPILED:
+        try:
+            import numba
+        except ImportError:  # numba is optional: GPI.simulate falls back to its numpy loop
+            _COMPILED.append(None)
+        else:
+            jit = numba.njit(cache=True, nogil=True)
+            _COMPILED.append((jit(_play_loop), jit(_sensitivity_loop)))
+    return _COMPILED[0]
 
 
 def available() -> bool:
-    """Whether the compiled loop is in use (numba importable)."""
-    return _kernel is not None
+    """Whether the compiled loops are in use (numba importable).
+
+    Returns
+    -------
+    bool
+        True when GPI.simulate and sgpi_sensitivity run compiled.
+    """
+    return _kernels() is not None
 
 
 def play_loop(gf, gl, r, w, eps, states, k0: int) -> None:
-    """Run the compiled loop (see _play_loop); gf, gl (K, P), r and w (P, n), states (K, P, n)."""
+    """Run the compiled play-step loop (see _play_loop).
+
+    Parameters
+    ----------
+    gf, gl : numpy.ndarray
+        Envelopes (K, P) [operator units].
+    r : numpy.ndarray
+        Thresholds (P, n).
+    w : numpy.ndarray
+        Operator states (P, n) before sample k0, updated in place.
+    eps : float or None
+        Smoothing (None: the exact max/min of the GPI).
+    states : numpy.ndarray
+        Output (K, P, n): the states after each sample from k0 on.
+    k0 : int
+        First sample to step.
+    """
     smooth = eps is not None
-    _kernel(np.ascontiguousarray(gf), np.ascontiguousarray(gl), np.ascontiguousarray(r),
-            w, eps**2 if smooth else 0.0, smooth, states, k0)
+    _kernels()[0](np.ascontiguousarray(gf), np.ascontiguousarray(gl), np.ascontiguousarray(r),
+                  w, eps**2 if smooth else 0.0, smooth, states, k0)
 
 
 def sensitivity_loop(lam, G) -> np.ndarray:
-    """S_k for every k (K, n, m) by the compiled recursion (see _sensitivity_loop)."""
+    """The compiled forward-sensitivity recursion (see _sensitivity_loop).
+
+    Parameters
+    ----------
+    lam : numpy.ndarray
+        Retention rates (K, n).
+    G : numpy.ndarray
+        The steps' direct dependence on the parameters (K, n, m).
+
+    Returns
+    -------
+    numpy.ndarray
+        S_k for every k (K, n, m).
+    """
     S_all = np.empty(G.shape)
-    _sens_kernel(np.ascontiguousarray(lam), np.ascontiguousarray(G), S_all)
+    _kernels()[1](np.ascontiguousarray(lam), np.ascontiguousarray(G), S_all)
     return S_all
