@@ -708,8 +708,9 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
     Returns
     -------
     dict
-        {"levels", "controllers" (the control schema, the Oracle included), "identification",
-        "scenario", "pid", "seeds", "tuning", "oracle"}.
+        {"levels", "controllers" (the control schema, the Oracle included), "mpc_failures" (the
+        EKF-MPC's failed solves over all seeds), "mpc_solve_ms", "identification", "scenario",
+        "pid", "seeds", "tuning", "oracle"}.
     """
     from ._checks import check_int
 
@@ -721,7 +722,13 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
                   oracle=o_settings if oracle else None, oracle_seeds=min(o_seeds, seeds))
     tun = res["pid_tuning"]
     ident = identify_rig(params, seed)
+    mpc_runs = [recs["EKF-MPC"] for recs in res["records_by_seed"]]
+    ms = np.concatenate([np.asarray(r.info["solve_time_s"]) * 1e3 for r in mpc_runs])
+    failures = sum(int(np.sum(~np.asarray(r.info["success"], dtype=bool))) for r in mpc_runs)
     return {"levels": list(scenario.levels), "controllers": control_table(res["metrics"]),
+            "mpc_failures": failures,
+            "mpc_solve_ms": {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
+                             "max": float(ms.max())},
             "identification": {**ident.to_dict(), "thermal_source": params.thermal_source},
             "scenario": {"step_s": scenario.step_s, "Ts": scenario.Ts, "seed": seed, "quick": bool(quick)},
             "pid": {"Ku": tun.Ku, "Pu_s": tun.Pu, "Kp": tun.gains.Kp, "Ti_s": tun.gains.Ti},
