@@ -13,9 +13,11 @@ ROOT_ARGS := $(if $(filter 0,$(shell id -u)),--allow-root)
 setup: $(STAMP)
 
 # The install goes through uv (from PyPI, into the venv): the same packages and versions as pip
-# resolves, in 20 s instead of 2.5 min on a new machine (which counts in a fresh clone's `make test`);
-# pip does it where uv cannot be had.
-INSTALL = $(BIN)/python -m uv pip install --python $(BIN)/python --quiet
+# resolves, in under a minute instead of 2.5 on a new machine (which counts in a fresh clone's
+# `make test`); pip does it where uv cannot be had. --compile-bytecode as pip does: where
+# PYTHONDONTWRITEBYTECODE is set, nothing compiles the .pyc files later, and every kernel would
+# compile its imports from source (the grading tests took 2.5x as long).
+INSTALL = $(BIN)/python -m uv pip install --python $(BIN)/python --quiet --compile-bytecode
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet uv || true
