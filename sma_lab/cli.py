@@ -433,6 +433,11 @@ def _os_message(e: OSError) -> str:
     return f"{where}: {reason[0].lower() + reason[1:]}" if where else reason
 
 
+# the commands that simulate the hysteresis model (and so load the compiled loops)
+SIMULATING = frozenset({"reproduce", "compare", "tune", "sweep", "bench", "fit", "identify-bench",
+                        "rig-data"})
+
+
 def main(argv=None) -> int:
     """Run the command line (argv: the arguments after the program name; default sys.argv[1:]).
 
@@ -449,6 +454,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)[1:]  # after the command's name
+    if args.command in SIMULATING:
+        from .models._compiled import warm
+
+        warm()  # numba's imports now, before the long work (sma_lab.models._compiled.warm)
     previous = None
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)

@@ -79,6 +79,27 @@ def _kernels():
     return _COMPILED[0]
 
 
+def warm() -> bool:
+    """Import numba and load (or compile) both kernels now, on a few numbers.
+
+    Why: the first call imports some hundred modules. A Ctrl-C or SIGTERM that arrives while
+    Python runs one of the import system's internal callbacks is printed as "Exception ignored"
+    and lost, and the command runs on to the end. A command that will simulate calls this before
+    its long work starts, so that window lies at its start, not in the middle (sma_lab.cli).
+
+    Returns
+    -------
+    bool
+        available().
+    """
+    kernels = _kernels()
+    if kernels is not None:
+        one = np.zeros((1, 1))
+        kernels[0](one, one, one, one.copy(), 1e-6, True, np.empty((1, 1, 1)), 0)
+        kernels[1](one, np.zeros((1, 1, 1)), np.empty((1, 1, 1)))
+    return kernels is not None
+
+
 def available() -> bool:
     """Whether the compiled loops are in use (numba importable).
 
