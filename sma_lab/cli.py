@@ -454,10 +454,6 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)[1:]  # after the command's name
-    if args.command in SIMULATING:
-        from .models._compiled import warm
-
-        warm()  # numba's imports now, before the long work (sma_lab.models._compiled.warm)
     previous = None
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
@@ -468,6 +464,10 @@ def main(argv=None) -> int:
 
     writes = writes_completed()
     try:
+        if args.command in SIMULATING:
+            from .models._compiled import warm
+
+            warm()  # numba's imports now, before the long work (sma_lab.models._compiled.warm)
         return args.func(args)
     except ValueError as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
