@@ -121,7 +121,7 @@ class AugmentedModel(StateSpaceModel):
         n = self.n_base
         T, w = x[0], x[1:n]
         d_T = x[self.i_dT] if self.i_dT is not None else 0.0
-        T_next = th.a_c * T + th.b_c * u + th.c_c + d_T
+        T_next = th.step(T, u) + d_T
         T_tc_next = (self.alpha * x[self.i_tc] + (1.0 - self.alpha) * 0.5 * (T + T_next)
                      if self.i_tc is not None else T_next)
         T_op = {"current": T, "next": T_next, "sensor": T_tc_next}[self.drive]

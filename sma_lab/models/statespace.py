@@ -73,7 +73,7 @@ class StateSpaceModel:
         """
         x = self._x(x)
         out = np.empty(self.nx)
-        out[0] = self.thermal.a_c * x[0] + self.thermal.c_c
+        out[0] = self.thermal.step(x[0], 0.0)  # the input enters through B
         out[1:] = self.sgpi.step(x[0], x[1:])
         return out
 
@@ -140,6 +140,7 @@ class StateSpaceModel:
         numpy.ndarray
             F (nx, nx).
         """
+        # the operators' kernel gives the next state with the derivatives at no extra cost
         return self.step_and_jacobian(x, u)[1]
 
     def step_and_jacobian(self, x, u):
@@ -161,7 +162,7 @@ class StateSpaceModel:
         x = self._x(x)
         w_next, dT, lam = self.sgpi.step_and_derivatives(x[0], x[1:])
         x_next = np.empty(self.nx)
-        x_next[0] = self.thermal.a_c * x[0] + self.thermal.c_c
+        x_next[0] = self.thermal.step(x[0], 0.0)
         x_next[1:] = w_next
         F = np.zeros((self.nx, self.nx))
         F[0, 0] = self.thermal.a_c
@@ -206,7 +207,7 @@ def _casadi_model(m: StateSpaceModel):
     gf, gl = hy.envelopes(list(m.theta), T, ops)
     r = ca.DM(m.r)
     w_next = hy.play_step(gf, gl, r, w, m.eps, ops)
-    f = ca.vertcat(m.thermal.a_c * T + m.thermal.c_c, w_next)
+    f = ca.vertcat(m.thermal.step(T, 0.0), w_next)
     x_next = f + ca.DM(m.B) * u
     z = ca.mtimes(ca.DM(m.H), x)
     return SimpleNamespace(

@@ -90,7 +90,8 @@ def batch_step(model: StateSpaceModel, x, u):
     th = model.thermal
     T = x[..., 0]
     out = np.empty_like(x)
-    out[..., 0] = th.a_c * T + th.c_c + th.b_c * np.asarray(u, dtype=float)
+    # the drift, then the input, in the order of StateSpaceModel.step (f(x) + B u): bit-identical
+    out[..., 0] = th.step(T, 0.0) + th.b_c * np.asarray(u, dtype=float)
     out[..., 1:] = model.sgpi.step(T[:, None] if x.ndim == 2 else T, x[..., 1:])
     return out
 
