@@ -135,7 +135,10 @@ class PointKind:
     """A kind of point: its knobs (in column order), shared stages and the point runner.
 
     run(point, *stage_outputs, seeds) -> dict of metrics, where seeds is the point's
-    numpy.random.SeedSequence.
+    numpy.random.SeedSequence. cost(point) -> a rough relative run time (any unit, same kind
+    only), or None: on Dask the costly points start first, so that a short point, not a long one,
+    is what the last busy worker runs while the others wait (longest-first list scheduling,
+    _run_on_dask).
     """
 
     name: str
@@ -143,6 +146,7 @@ class PointKind:
     doc: str
     knobs: dict = field(default_factory=dict)
     stages: tuple = ()
+    cost: object = None
 
 
 KINDS: dict[str, PointKind] = {}
@@ -387,7 +391,8 @@ def _run_closed_loop(p: dict, setup, tuning, seeds: np.random.SeedSequence) -> d
 KINDS["closed_loop"] = PointKind(
     "closed_loop", _run_closed_loop,
     "one closed-loop run (sma_lab.loop.run) of a controller on a plant through the Table 5 staircase",
-    stages=(Stage("setup", _setup_key, _stage_setup), Stage("pid_tuning", _tuning_key, _stage_tuning)))
+    stages=(Stage("setup", _setup_key, _stage_setup), Stage("pid_tuning", _tuning_key, _stage_tuning)),
+    cost=lambda p: p["step_s"] * (p["Np"] if _is_mpc(p) else 1.0))  # an MPC solve grows with Np
 for _k in (
     Knob("seed", 0, _seed, "replicate",
          "noise realisation (with the other non-method knobs: the point's SeedSequence)"),
@@ -1137,33 +1142,79 @@ def _previous_runs(out: Path) -> list:
 
 
 def _run_on_dask(client, todo: list, save) -> None:
-    """Submit the stages and points, collect rows as they complete."""
+    """Submit the stages, then the points, costliest first, one per worker thread; collect rows.
+
+    The points are dealt out here, not by the scheduler: one in flight per worker thread, the
+    costliest ready point (PointKind.cost) next whenever one finishes (longest-first list
+    scheduling). Left to Dask, each worker was given two points up front (worker-saturation
+    1.1, and small graphs are not queued at all), and a point that took a stage's future as an
+    argument was placed on the worker holding it: a 2-worker sweep ended with one worker idle while
+    the other ran its second long point, or began with all points on one worker. So a point gets
+    its stages' outputs as values (small: a setup is a few kB), once they are done.
+    """
     from distributed import as_completed
 
-    stage_futs: dict = {}
-    futs = {}
+    stage_futs: dict = {}  # stage digest -> future
+    stage_of: dict = {}  # future key -> (stage digest, stage name)
+    done: dict = {}  # stage digest -> its output (or _StageFailed)
+    futs: dict = {}  # point future key -> (future, point)
+    waiting: list = []  # (point, its stage digests), until every stage it needs is done
+    ready: list = []  # (point, stage outputs), costliest first
+    ac = as_completed()
+
+    def cost(pt):
+        c = KINDS[pt.kind].cost
+        return float(c(pt.params)) if c is not None else 0.0
+
+    def deal():
+        slots = max(1, sum(client.nthreads().values())) - len(futs)  # workers may come and go
+        ready.sort(key=lambda item: cost(item[0]), reverse=True)
+        while ready and slots > 0:
+            pt, outs = ready.pop(0)
+            fut = client.submit(run_point, pt.kind, pt.params, *outs, key=f"point-{pt.id}", pure=False,
+                                retries=2)
+            futs[fut.key] = (fut, pt)
+            ac.add(fut)
+            slots -= 1
+
     for pt in todo:
-        outs = []
-        for i, key in enumerate(_stage_keys(pt)):
-            if key is None:
-                outs.append(None)
-                continue
-            if key not in stage_futs:
-                stage_futs[key] = client.submit(run_stage, pt.kind, i, pt.params, *outs,
-                                                key=f"stage-{key[:16]}-{i}", pure=False, retries=2)
-            outs.append(stage_futs[key])
-        fut = client.submit(run_point, pt.kind, pt.params, *outs, key=f"point-{pt.id}", pure=False, retries=2)
-        futs[fut.key] = (fut, pt)
+        keys, outs = _stage_keys(pt), []
+        for i, key in enumerate(keys):
+            if key is not None and key not in stage_futs:
+                fut = client.submit(run_stage, pt.kind, i, pt.params, *outs, key=f"stage-{key[:16]}-{i}",
+                                    pure=False, retries=2)
+                stage_futs[key] = fut
+                stage_of[fut.key] = (key, KINDS[pt.kind].stages[i].name)
+                ac.add(fut)
+            outs.append(None if key is None else stage_futs[key])
+        if all(k is None for k in keys):
+            ready.append((pt, outs))
+        else:
+            waiting.append((pt, keys))
     try:
-        for fut in as_completed([f for f, _ in futs.values()]):
-            pt = futs[fut.key][1]
-            if fut.status == "finished":
-                row = fut.result()
-            else:  # the task itself failed (e.g. its workers kept dying): recorded, not raised
-                row = {"point": pt.id, "kind": pt.kind, **pt.params, "status": "error",
-                       "error": _error_text(fut.exception()), "time_wall_s": math.nan}
-            fut.release()
-            save(row)
+        deal()
+        for fut in ac:
+            if fut.key in stage_of:
+                key, name = stage_of[fut.key]
+                done[key] = (fut.result() if fut.status == "finished"
+                             else _StageFailed(name, _error_text(fut.exception())))
+                still = []
+                for pt, keys in waiting:
+                    if all(k is None or k in done for k in keys):
+                        ready.append((pt, [None if k is None else done[k] for k in keys]))
+                    else:
+                        still.append((pt, keys))
+                waiting = still
+            else:
+                fut, pt = futs.pop(fut.key)
+                if fut.status == "finished":
+                    row = fut.result()
+                else:  # the task itself failed (e.g. its workers kept dying): recorded, not raised
+                    row = {"point": pt.id, "kind": pt.kind, **pt.params, "status": "error",
+                           "error": _error_text(fut.exception()), "time_wall_s": math.nan}
+                fut.release()
+                save(row)
+            deal()
     finally:
         client.cancel([f for f, _ in futs.values()] + list(stage_futs.values()))
 

@@ -211,6 +211,32 @@ def test_a_worker_killed_mid_sweep_loses_nothing(tmp_path):
     _same(res.table, sweep.run_sweep(grid, None, serial=True, **QUIET).table)
 
 
+def test_points_are_dealt_costliest_first_one_per_worker_thread(tmp_path):
+    # Left to Dask, each worker took two points up front and points that took a stage's future went
+    # to the worker holding it: a 2-worker sweep could end (or begin) with one worker idle
+    grid = {"kind": "closed_loop", "fixed": PID, "vary": {"step_s": [20.0, 60.0]}, "seeds": 3}
+    step_of = {f"point-{p.id}": p.params["step_s"] for p in sweep.expand(grid)}
+    client = sweep.start_cluster(workers=2)
+    submitted, submit = [], client.submit
+
+    def spy(fn, *args, key=None, **kw):
+        fut = submit(fn, *args, key=key, **kw)
+        if key in step_of:
+            in_flight = sum(f.status == "pending" for f, _ in submitted)
+            submitted.append((fut, step_of[key]))
+            assert in_flight < 2, f"{key} submitted with {in_flight} points in flight on 2 threads"
+            assert not any(isinstance(a, type(fut)) for a in args), "a point took a future argument"
+        return fut
+
+    client.submit = spy
+    try:
+        res = sweep.run_sweep(grid, tmp_path / "s", client=client, **QUIET)
+    finally:
+        sweep.stop_cluster(client)
+    assert res.complete and res.errors == 0
+    assert [step for _, step in submitted] == [60.0] * 3 + [20.0] * 3
+
+
 # --- reproducible regardless of workers, through the CLI -------------------------------------------------
 def test_cli_one_and_two_workers_give_identical_rows(tmp_path, capsys):
     grid = {"kind": "closed_loop", "fixed": {"plant": "paper", "step_s": 1.0, "Np": 8, "Kp": 0.03, "Ti": 1.8},
