@@ -102,7 +102,10 @@ def _do_mpc_controller(model: StateSpaceModel, s: MPCSettings):
         return tvp
 
     mpc.set_tvp_fun(tvp_fun)
-    mpc.setup()
+    # do-mpc checks its bounds with np.any on casadi values, which casadi 3.8 answers with a FutureWarning
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"\ncasadi: a numpy function", category=FutureWarning)
+        mpc.setup()
 
     def step(x_now, u_prev, r):
         state["y_ref"] = float(r)
