@@ -924,9 +924,17 @@ def start_cluster(workers: int | None = None, scheduler: str | None = None):
             return Client(scheduler, timeout="20s")
         except OSError as e:
             raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
+    import dask
+
     n = (os.cpu_count() or 1) if workers is None else check_int("workers", workers, lo=1)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=dict(THREAD_ENV),
-                           dashboard_address=":0", silence_logs=logging.ERROR)
+    # Dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_=65536 (memory back to the OS
+    # sooner). With the kit's many small numpy temporaries glibc then trims on most frees, and a
+    # closed-loop point ran 15-35 % slower on a worker than the same point in a plain process
+    # (bench_sweep's point_slowdown_on_workers: 1.26-1.35 with it, 1.03-1.11 without). The workers
+    # keep glibc's default (a value set in this process's environment still wins).
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=dict(THREAD_ENV),
+                               dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster)
 
 

@@ -216,6 +216,7 @@ def test_points_are_dealt_costliest_first_one_per_worker_thread(tmp_path):
     # to the worker holding it: a 2-worker sweep could end (or begin) with one worker idle
     grid = {"kind": "closed_loop", "fixed": PID, "vary": {"step_s": [20.0, 60.0]}, "seeds": 3}
     step_of = {f"point-{p.id}": p.params["step_s"] for p in sweep.expand(grid)}
+    trim_set_here = "MALLOC_TRIM_THRESHOLD_" in os.environ  # before: Dask's nanny writes it here too
     client = sweep.start_cluster(workers=2)
     submitted, submit = [], client.submit
 
@@ -230,6 +231,8 @@ def test_points_are_dealt_costliest_first_one_per_worker_thread(tmp_path):
 
     client.submit = spy
     try:
+        if not trim_set_here:  # Dask's 65536 slowed every point (start_cluster)
+            assert set(client.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values()) == {None}
         res = sweep.run_sweep(grid, tmp_path / "s", client=client, **QUIET)
     finally:
         sweep.stop_cluster(client)

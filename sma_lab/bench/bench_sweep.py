@@ -1,11 +1,13 @@
 """The sweep on two worker processes against the same grid run serially, in one run.
 
 A fixed grid of 16 closed-loop runs (EKF-MPC at Np = 8 and 15 on the paper's plant, 8 seeds,
-10 s per Table 5 level; --quick: 3 s per level) is timed twice in this process: serially
+10 s per Table 5 level; --quick: 3 s per level) is timed in this process serially
 (sma_lab.sweep.run_sweep(serial=True): no Dask) and on a 2-worker LocalCluster (one
-single-threaded process per worker, BLAS/OpenMP pinned to one thread), interleaved in four rounds
-of 4 points (serial, then cluster, per round) so that a change of the machine's load during the
-run falls on both sides. The cluster is started and its workers' imports warmed before its clock
+single-threaded process per worker, BLAS/OpenMP pinned to one thread), the whole grid each time,
+twice in the order serial, cluster, cluster, serial, so that a drift of the machine's speed during
+the run falls on both sides alike. (An earlier version timed four sub-grids of 4 points: each
+sub-grid then ended with one worker idle while the other finished, a loss of a real 16-point
+sweep only once.) The cluster is started and its workers' imports warmed before its clock
 starts (start-up and warm-up are reported
 apart: they are paid once per session, not per grid). Both runs go through run_sweep with an
 output folder, so both pay the same persistence. The per-task overhead is the wall time per point
@@ -25,7 +27,7 @@ import time
 from .. import sweep
 
 N_NULL = 200
-ROUND_SEEDS = 2  # the grid is timed in rounds of 2 seeds x 2 horizons, serial then cluster in each
+ORDER = ("serial", "cluster", "cluster", "serial")  # ABBA: a linear drift of the machine cancels
 
 
 def bench_grid(quick: bool = False) -> dict:
@@ -70,13 +72,11 @@ def run(quick: bool = False) -> dict:
 
     grid = bench_grid(quick)
     n = len(sweep.expand(grid))
-    rounds = [{**grid, "seeds": list(range(r * ROUND_SEEDS, (r + 1) * ROUND_SEEDS))}
-              for r in range(grid["seeds"] // ROUND_SEEDS)]
     load_before = os.getloadavg()
     quiet = dict(progress=False, log=lambda m: None)
     null_grid = {"kind": "null", "seeds": N_NULL}
     serial_s = cluster_s = 0.0
-    serial_tables, cluster_tables = [], []
+    serial_tables, cluster_tables, times = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         _warm()
         t0 = time.perf_counter()
@@ -86,13 +86,17 @@ def run(quick: bool = False) -> dict:
             t0 = time.perf_counter()
             pids = client.run(_warm)
             warmup_s = time.perf_counter() - t0
-            for r, g in enumerate(rounds):  # interleaved: a change of the machine's load hits both alike
+            for r, side in enumerate(ORDER):
                 t0 = time.perf_counter()
-                serial_tables.append(sweep.run_sweep(g, f"{tmp}/serial-{r}", serial=True, **quiet).table)
-                serial_s += time.perf_counter() - t0
-                t0 = time.perf_counter()
-                cluster_tables.append(sweep.run_sweep(g, f"{tmp}/cluster-{r}", client=client, **quiet).table)
-                cluster_s += time.perf_counter() - t0
+                table = sweep.run_sweep(grid, f"{tmp}/{side}-{r}", serial=side == "serial",
+                                        client=None if side == "serial" else client, **quiet).table
+                wall = time.perf_counter() - t0
+                (serial_tables if side == "serial" else cluster_tables).append(table)
+                times.append({"side": side, "wall_s": round(wall, 3)})
+                if side == "serial":
+                    serial_s += wall
+                else:
+                    cluster_s += wall
             t0 = time.perf_counter()
             null_serial = sweep.run_sweep(null_grid, f"{tmp}/null-serial", serial=True, **quiet)
             null_serial_s = time.perf_counter() - t0
@@ -102,7 +106,7 @@ def run(quick: bool = False) -> dict:
         finally:
             sweep.stop_cluster(client)
     serial = pd.concat(serial_tables, ignore_index=True)
-    par = pd.concat(cluster_tables, ignore_index=True)
+    par = pd.concat(cluster_tables, ignore_index=True)  # the same points in the same order
     load_after = os.getloadavg()
     cols = [c for c in serial.columns if not c.startswith("time_")]
     try:
@@ -126,7 +130,7 @@ def run(quick: bool = False) -> dict:
                                      "cluster": round(null_cluster_s / N_NULL * 1e3, 3), "tasks": N_NULL,
                                      "null_rows_ok": bool((null_serial.table["status"] == "ok").all()
                                                           and (null_par.table["status"] == "ok").all())},
-            "rounds": len(rounds),
+            "runs": times,
             "errors": {"serial": int((serial["status"] == "error").sum()),
                        "cluster": int((par["status"] == "error").sum())},
             "identical_rows": identical,
