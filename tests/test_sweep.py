@@ -240,6 +240,31 @@ def test_points_are_dealt_costliest_first_one_per_worker_thread(tmp_path):
     assert [step for _, step in submitted] == [60.0] * 3 + [20.0] * 3
 
 
+def test_on_a_scheduler_of_unknown_size_every_ready_point_is_submitted_at_once(tmp_path):
+    # an address (dask-jobqueue, Kubernetes, an adaptive cluster): the scheduler must see the whole
+    # backlog to scale up to it, so nothing is held back
+    grid = {"kind": "closed_loop", "fixed": PID, "vary": {"step_s": [20.0, 60.0]}, "seeds": 3}
+    step_of = {f"point-{p.id}": p.params["step_s"] for p in sweep.expand(grid)}
+    local = sweep.start_cluster(workers=2)
+    remote = sweep.start_cluster(scheduler=local.scheduler.address)
+    submitted, before_first_row, submit = [], [], remote.submit
+
+    def spy(fn, *args, key=None, **kw):
+        if key in step_of:
+            submitted.append(step_of[key])
+        return submit(fn, *args, key=key, **kw)
+
+    remote.submit = spy
+    try:
+        res = sweep.run_sweep(grid, tmp_path / "s", client=remote,
+                              on_row=lambda row: before_first_row.append(len(submitted)), **QUIET)
+    finally:
+        remote.close()
+        sweep.stop_cluster(local)
+    assert res.complete and res.errors == 0
+    assert before_first_row[0] == 6 and submitted == [60.0] * 3 + [20.0] * 3
+
+
 # --- reproducible regardless of workers, through the CLI -------------------------------------------------
 def test_cli_one_and_two_workers_give_identical_rows(tmp_path, capsys):
     grid = {"kind": "closed_loop", "fixed": {"plant": "paper", "step_s": 1.0, "Np": 8, "Kp": 0.03, "Ti": 1.8},

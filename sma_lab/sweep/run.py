@@ -336,8 +336,16 @@ def _run_on_dask(client, todo: list, save) -> None:
     argument was placed on the worker holding it: a 2-worker sweep ended with one worker idle while
     the other ran its second long point, or began with all points on one worker. So a point gets
     its stages' outputs as values (small: a setup is a few kB), once they are done.
+
+    Dealing needs a cluster of known, fixed size: a LocalCluster of this process that does not
+    adapt. On any other (a scheduler's address, dask-jobqueue, an adaptive cluster) every ready
+    point is submitted at once, costliest first by priority, so that the scheduler sees the whole
+    backlog and an adaptive deployment scales up to it.
     """
-    from distributed import as_completed
+    from distributed import LocalCluster, as_completed
+
+    cluster = getattr(client, "cluster", None)
+    dealing = isinstance(cluster, LocalCluster) and getattr(cluster, "_adaptive", None) is None
 
     stage_futs: dict = {}  # stage digest -> future
     stage_of: dict = {}  # future key -> (stage digest, stage name)
@@ -352,12 +360,13 @@ def _run_on_dask(client, todo: list, save) -> None:
         return float(c(pt.params)) if c is not None else 0.0
 
     def deal():
-        slots = max(1, sum(client.nthreads().values())) - len(futs)  # workers may come and go
+        # one point per thread (a killed worker's threads are not counted until it is back)
+        slots = max(1, sum(client.nthreads().values())) - len(futs) if dealing else len(ready)
         ready.sort(key=lambda item: cost(item[0]), reverse=True)
         while ready and slots > 0:
             pt, outs = ready.pop(0)
             fut = client.submit(run_point, pt.kind, pt.params, *outs, key=f"point-{pt.id}", pure=False,
-                                retries=2)
+                                retries=2, priority=cost(pt))
             futs[fut.key] = (fut, pt)
             ac.add(fut)
             slots -= 1
