@@ -291,6 +291,12 @@ def test_cli_example_and_bad_input(tmp_path, capsys):
     assert capsys.readouterr().err.startswith("sma-lab sweep: error: ")
     assert main(["sweep", str(bad)]) == 2
     assert "--out" in capsys.readouterr().err
+    latin = tmp_path / "latin.json"
+    latin.write_bytes(b'{"kind": "closed_loop", "description": "r\xe9glage"}')
+    for path in (tmp_path, latin):  # a folder, then bytes that are not UTF-8: the file is named
+        assert main(["sweep", str(path), "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith(f"sma-lab sweep: error: {path}: ") and len(err.splitlines()) == 1, err
     assert main(["sweep"]) == 2
     assert not (tmp_path / "o").exists()
 

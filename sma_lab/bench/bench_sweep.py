@@ -75,7 +75,6 @@ def run(quick: bool = False) -> dict:
     load_before = os.getloadavg()
     quiet = dict(progress=False, log=lambda m: None)
     null_grid = {"kind": "null", "seeds": N_NULL}
-    serial_s = cluster_s = 0.0
     serial_tables, cluster_tables, times = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         _warm()
@@ -90,13 +89,8 @@ def run(quick: bool = False) -> dict:
                 t0 = time.perf_counter()
                 table = sweep.run_sweep(grid, f"{tmp}/{side}-{r}", serial=side == "serial",
                                         client=None if side == "serial" else client, **quiet).table
-                wall = time.perf_counter() - t0
                 (serial_tables if side == "serial" else cluster_tables).append(table)
-                times.append({"side": side, "wall_s": round(wall, 3)})
-                if side == "serial":
-                    serial_s += wall
-                else:
-                    cluster_s += wall
+                times.append({"side": side, "wall_s": time.perf_counter() - t0})
             t0 = time.perf_counter()
             null_serial = sweep.run_sweep(null_grid, f"{tmp}/null-serial", serial=True, **quiet)
             null_serial_s = time.perf_counter() - t0
@@ -105,6 +99,8 @@ def run(quick: bool = False) -> dict:
             null_cluster_s = time.perf_counter() - t0
         finally:
             sweep.stop_cluster(client)
+    serial_s, cluster_s = (sum(r["wall_s"] for r in times if r["side"] == side)
+                           for side in ("serial", "cluster"))
     serial = pd.concat(serial_tables, ignore_index=True)
     par = pd.concat(cluster_tables, ignore_index=True)  # the same points in the same order
     load_after = os.getloadavg()
@@ -130,7 +126,7 @@ def run(quick: bool = False) -> dict:
                                      "cluster": round(null_cluster_s / N_NULL * 1e3, 3), "tasks": N_NULL,
                                      "null_rows_ok": bool((null_serial.table["status"] == "ok").all()
                                                           and (null_par.table["status"] == "ok").all())},
-            "runs": times,
+            "runs": [{**r, "wall_s": round(r["wall_s"], 3)} for r in times],
             "errors": {"serial": int((serial["status"] == "error").sum()),
                        "cluster": int((par["status"] == "error").sum())},
             "identical_rows": identical,

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .._checks import check_choice, check_int, check_number, check_seed
+from ..io import read_json
 from .registry import KINDS, PointKind
 
 
@@ -260,12 +261,7 @@ def load_grid(path) -> dict:
         The grid; ValueError naming the file for a missing file, bad JSON or a bad grid.
     """
     path = Path(path)
-    try:
-        grid = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such file") from None
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: not valid JSON (line {e.lineno}, column {e.colno}): {e.msg}") from None
+    grid = read_json(path, "grid file")  # a missing file, a folder, bad bytes or bad JSON: one line
     try:
         expand(grid)
     except ValueError as e:
