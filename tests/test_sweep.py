@@ -240,6 +240,28 @@ def test_points_are_dealt_costliest_first_one_per_worker_thread(tmp_path):
     assert [step for _, step in submitted] == [60.0] * 3 + [20.0] * 3
 
 
+def test_start_cluster_slows_dasks_housekeeping_timers_unless_the_user_set_them():
+    # with one worker per core each timer's wake-up takes the core from a point (start_cluster)
+    import dask
+    import distributed  # noqa: F401 - its defaults must be in dask.config before config.set
+
+    def worker_config():
+        import dask
+
+        return {k: str(dask.config.get(k)) for k in sweep.QUIET_HOUSEKEEPING}
+
+    user_key = "distributed.admin.system-monitor.interval"
+    with dask.config.set({user_key: "750ms"}):  # the user's own value
+        client = sweep.start_cluster(workers=1)
+    try:
+        (seen,) = client.run(worker_config).values()
+    finally:
+        sweep.stop_cluster(client)
+    expected = {k: ours for k, (_, ours) in sweep.QUIET_HOUSEKEEPING.items()}
+    assert seen == {**expected, user_key: "750ms"}
+    assert str(dask.config.get(user_key)) == "500ms"  # this process's config is left as it was
+
+
 def test_on_a_scheduler_of_unknown_size_every_ready_point_is_submitted_at_once(tmp_path):
     # an address (dask-jobqueue, Kubernetes, an adaptive cluster): the scheduler must see the whole
     # backlog to scale up to it, so nothing is held back

@@ -3,19 +3,24 @@
 A fixed grid of 16 closed-loop runs (EKF-MPC at Np = 8 and 15 on the paper's plant, 8 seeds,
 10 s per Table 5 level; --quick: 3 s per level) is timed in this process serially
 (sma_lab.sweep.run_sweep(serial=True): no Dask) and on a 2-worker LocalCluster (one
-single-threaded process per worker, BLAS/OpenMP pinned to one thread), the whole grid each time,
-twice in the order serial, cluster, cluster, serial, so that a drift of the machine's speed during
-the run falls on both sides alike. (An earlier version timed four sub-grids of 4 points: each
-sub-grid then ended with one worker idle while the other finished, a loss of a real 16-point
-sweep only once.) The cluster is started and its workers' imports warmed before its clock
-starts (start-up and warm-up are reported
-apart: they are paid once per session, not per grid). Both runs go through run_sweep with an
-output folder, so both pay the same persistence. The per-task overhead is the wall time per point
-of a grid of points that do no work (kind "null") through the same path, serially and on the
-cluster. The machine's load average before and after is recorded: on a shared 2-core machine a
-busy neighbour depresses the ratio, and ``point_slowdown_on_workers`` (each point's own wall time on
-the workers over the same point's serial time) shows how much of the shortfall is that contention
-rather than the sweep's overhead.
+single-threaded process per worker, BLAS/OpenMP pinned to one thread), the whole grid each time.
+The machine this runs on is shared: its speed changes by up to 2x from one minute to the next
+(the same serial grid took 55 s, then 23 s, five minutes apart, at the same CPU time per point
+ratio). So the two sides alternate in rounds of serial, cluster, cluster, serial (ABBA: a linear
+drift within a round falls on both sides alike), three rounds (one with --quick); the speed-up is
+the total serial time over the total cluster time of all rounds, and each round's own ratio is
+reported beside it, so a jump of the machine's speed shows as one round out of line. (An earlier
+version timed four sub-grids of 4 points: each sub-grid then ended with one worker idle while the
+other finished, a loss of a real 16-point sweep only once.) The cluster is started and its
+workers' imports warmed before its clock starts (start-up and warm-up are reported apart: they
+are paid once per session, not per grid). Both sides go through run_sweep with an output folder,
+so both pay the same persistence. The per-task overhead is the wall time per point of a grid of
+points that do no work (kind "null") through the same path, serially and on the cluster. The
+machine's load average before and after is recorded, and ``point_slowdown_on_workers`` (each
+point's own wall time on the workers over the same point's serial time) and
+``point_cpu_over_wall`` (a point's CPU time over its wall time, below 1 where its thread waited
+for a core) show how much of a shortfall is contention for the cores rather than the sweep's
+overhead.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from .. import sweep
 
 N_NULL = 200
 ORDER = ("serial", "cluster", "cluster", "serial")  # ABBA: a linear drift of the machine cancels
+ROUNDS = 3  # rounds of ORDER (1 with --quick): a jump of the machine's speed weighs on one of them
 
 
 def bench_grid(quick: bool = False) -> dict:
@@ -85,12 +91,15 @@ def run(quick: bool = False) -> dict:
             t0 = time.perf_counter()
             pids = client.run(_warm)
             warmup_s = time.perf_counter() - t0
-            for r, side in enumerate(ORDER):
-                t0 = time.perf_counter()
-                table = sweep.run_sweep(grid, f"{tmp}/{side}-{r}", serial=side == "serial",
-                                        client=None if side == "serial" else client, **quiet).table
-                (serial_tables if side == "serial" else cluster_tables).append(table)
-                times.append({"side": side, "wall_s": time.perf_counter() - t0})
+            for rnd in range(1 if quick else ROUNDS):
+                for leg, side in enumerate(ORDER):
+                    t0 = time.perf_counter()
+                    table = sweep.run_sweep(grid, f"{tmp}/{side}-{rnd}-{leg}", serial=side == "serial",
+                                            client=None if side == "serial" else client, **quiet).table
+                    (serial_tables if side == "serial" else cluster_tables).append(table)
+                    times.append({"round": rnd, "side": side, "wall_s": time.perf_counter() - t0,
+                                  "point_cpu_over_wall": float(table["time_cpu_s"].sum()
+                                                               / table["time_wall_s"].sum())})
             t0 = time.perf_counter()
             null_serial = sweep.run_sweep(null_grid, f"{tmp}/null-serial", serial=True, **quiet)
             null_serial_s = time.perf_counter() - t0
@@ -101,6 +110,11 @@ def run(quick: bool = False) -> dict:
             sweep.stop_cluster(client)
     serial_s, cluster_s = (sum(r["wall_s"] for r in times if r["side"] == side)
                            for side in ("serial", "cluster"))
+    per_round = []
+    for rnd in sorted({r["round"] for r in times}):
+        s_r, c_r = (sum(r["wall_s"] for r in times if r["round"] == rnd and r["side"] == side)
+                    for side in ("serial", "cluster"))
+        per_round.append(round(s_r / c_r, 3))
     serial = pd.concat(serial_tables, ignore_index=True)
     par = pd.concat(cluster_tables, ignore_index=True)  # the same points in the same order
     load_after = os.getloadavg()
@@ -115,18 +129,24 @@ def run(quick: bool = False) -> dict:
     # workers were slowed by sharing the cores (with each other and with the machine's other load),
     # which no scheduler can hide
     slowdown = float(par["time_wall_s"].sum() / point_s.sum())
+    # the same points' CPU time on the workers over serially: above 1, the same work cost more
+    # instructions or cycles there (not a wait for a core, which the wall time alone shows)
+    cpu_ratio = float(par["time_cpu_s"].sum() / serial["time_cpu_s"].sum())
     return {"grid": grid, "points": n, "workers": len(pids), "quick": bool(quick),
             "serial_s": round(serial_s, 3), "cluster_s": round(cluster_s, 3),
             "speedup": round(serial_s / cluster_s, 3), "acceptance_speedup": 1.7,
+            "speedup_per_round": per_round,
             "cluster_startup_s": round(startup_s, 3), "worker_warmup_s": round(warmup_s, 3),
             "point_median_s": round(float(point_s.median()), 3),
             "point_slowdown_on_workers": round(slowdown, 3),
+            "point_cpu_on_workers_over_serial": round(cpu_ratio, 3),
             "speedup_if_points_ran_as_fast_as_serially": round(serial_s / cluster_s * slowdown, 3),
             "overhead_per_task_ms": {"serial": round(null_serial_s / N_NULL * 1e3, 3),
                                      "cluster": round(null_cluster_s / N_NULL * 1e3, 3), "tasks": N_NULL,
                                      "null_rows_ok": bool((null_serial.table["status"] == "ok").all()
                                                           and (null_par.table["status"] == "ok").all())},
-            "runs": [{**r, "wall_s": round(r["wall_s"], 3)} for r in times],
+            "runs": [{**r, "wall_s": round(r["wall_s"], 3),
+                      "point_cpu_over_wall": round(r["point_cpu_over_wall"], 3)} for r in times],
             "errors": {"serial": int((serial["status"] == "error").sum()),
                        "cluster": int((par["status"] == "error").sum())},
             "identical_rows": identical,

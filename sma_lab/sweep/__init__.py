@@ -95,6 +95,7 @@ from .registry import (  # noqa: F401
     add_knob,
 )
 from .run import (  # noqa: F401
+    QUIET_HOUSEKEEPING,
     SweepResult,
     load_results,
     read_csv_exact,

@@ -312,7 +312,7 @@ def run_stage(kind: str, stage: int, params: dict, *earlier):
 
 
 def run_point(kind: str, params: dict, *stage_outputs) -> dict:
-    """One point's row: its knobs, status ('ok' or 'error'), error text, metrics and time_wall_s.
+    """One point's row: its knobs, status ('ok' or 'error'), error text, metrics, time_wall_s, time_cpu_s.
 
     Parameters
     ----------
@@ -330,7 +330,7 @@ def run_point(kind: str, params: dict, *stage_outputs) -> dict:
     """
     pt = Point(kind, dict(params))
     row = {"point": pt.id, "kind": kind, **pt.params, "status": "ok", "error": ""}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     failed = next((s for s in stage_outputs if isinstance(s, _StageFailed)), None)
     if failed is not None:
         row.update(status="error", error=f"{failed.stage}: {failed.error}")
@@ -340,6 +340,8 @@ def run_point(kind: str, params: dict, *stage_outputs) -> dict:
         except Exception as e:  # noqa: BLE001 - a failing point is data, the sweep goes on
             row.update(status="error", error=_error_text(e))
     row["time_wall_s"] = time.perf_counter() - t0
+    # the CPU time of this thread: below the wall time where the point waited for a core
+    row["time_cpu_s"] = time.thread_time() - c0
     return row
 
 

@@ -70,6 +70,22 @@ def versions() -> dict:
     return out
 
 
+# Dask's housekeeping timers, from their defaults to slower ones, where the user's Dask config
+# still holds the default: {key: (Dask's default, this kit's)}. With one worker per core every
+# wake-up of a worker's event loop (the profiler samples the running task's stack every 10 ms, the
+# system monitor reads psutil every 0.5 s, the nanny checks each worker's memory every 0.1 s) takes
+# the core from a point. Measured on the 16-point benchmark grid (sma_lab.bench.bench_sweep) per
+# grid: each worker's event loop 0.45-0.72 s of CPU with Dask's values, 0.17-0.18 s with these;
+# the client's (scheduler, nannies) 0.59-0.89 s, 0.33 s; about 4 % of the cluster's wall time.
+# The dashboard still has all its pages; its profile is sampled 10 times a second.
+QUIET_HOUSEKEEPING = {
+    "distributed.worker.profile.interval": ("10ms", "100ms"),
+    "distributed.admin.tick.interval": ("20ms", "200ms"),
+    "distributed.admin.system-monitor.interval": ("500ms", "2s"),
+    "distributed.worker.memory.monitor-interval": ("100ms", "1s"),
+}
+
+
 def start_cluster(workers: int | None = None, scheduler: str | None = None):
     """A dask.distributed Client: to the scheduler at ``scheduler``, or on a new LocalCluster.
 
@@ -109,7 +125,10 @@ def start_cluster(workers: int | None = None, scheduler: str | None = None):
     # closed-loop point ran 15-35 % slower on a worker than the same point in a plain process
     # (bench_sweep's point_slowdown_on_workers: 1.26-1.35 with it, 1.03-1.11 without). The workers
     # keep glibc's default (a value set in this process's environment still wins).
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+    config = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+    config.update({key: ours for key, (dask_default, ours) in QUIET_HOUSEKEEPING.items()
+                   if str(dask.config.get(key, dask_default)) == dask_default})
+    with dask.config.set(config):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=dict(THREAD_ENV),
                                dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster)
@@ -405,7 +424,8 @@ def _run_on_dask(client, todo: list, save) -> None:
                     row = fut.result()
                 else:  # the task itself failed (e.g. its workers kept dying): recorded, not raised
                     row = {"point": pt.id, "kind": pt.kind, **pt.params, "status": "error",
-                           "error": _error_text(fut.exception()), "time_wall_s": math.nan}
+                           "error": _error_text(fut.exception()), "time_wall_s": math.nan,
+                           "time_cpu_s": math.nan}
                 fut.release()
                 save(row)
             deal()
