@@ -5,9 +5,9 @@ A fixed grid of 16 closed-loop runs (EKF-MPC at Np = 8 and 15 on the paper's pla
 (sma_lab.sweep.run_sweep(serial=True): no Dask) and on a 2-worker LocalCluster (one
 single-threaded process per worker, BLAS/OpenMP pinned to one thread), the whole grid each time.
 The machine this runs on is shared: its speed changes by up to 2x from one minute to the next
-(the same serial grid took 55 s, then 23 s, five minutes apart, at the same CPU time per point
-ratio). So the two sides alternate in rounds of serial, cluster, cluster, serial (ABBA: a linear
-drift within a round falls on both sides alike), three rounds (one with --quick); the speed-up is
+(the same serial grid took 55 s, then 23 s a minute later, its points' CPU time 45 s, then 22 s).
+So the two sides alternate in rounds of serial, cluster, cluster, serial (ABBA: a linear drift
+within a round falls on both sides alike), three rounds (one with --quick); the speed-up is
 the total serial time over the total cluster time of all rounds, and each round's own ratio is
 reported beside it, so a jump of the machine's speed shows as one round out of line. (An earlier
 version timed four sub-grids of 4 points: each sub-grid then ended with one worker idle while the
