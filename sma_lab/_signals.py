@@ -75,10 +75,14 @@ def call_solver(solver, **args):
     Returns
     -------
     tuple
-        (solution dict, stats dict). A KeyboardInterrupt (or the SIGTERM action) is raised
-        instead when a signal arrived during the call.
+        (solution dict of numpy arrays, stats dict). A KeyboardInterrupt (or the SIGTERM action)
+        is raised instead when a signal arrived during the call.
     """
+    import numpy as np
+
     with deferred_signals():
         sol = solver(**args)
+        # converted here too: a Ctrl-C inside DM.__array__ comes out as a SystemError, not an interrupt
+        sol = {k: np.asarray(v) for k, v in sol.items()}
         stats = solver.stats()
     return sol, stats

@@ -33,6 +33,22 @@ def _on_sigterm(signum, frame):
     raise Terminated
 
 
+def _signal_behind(e: BaseException | None) -> BaseException | None:
+    """The KeyboardInterrupt or Terminated behind an exception that a C extension raised instead.
+
+    CasADi's conversion of a result to numpy (``DM.__array__``) reports a Ctrl-C that arrives
+    inside it as a ``SystemError`` ("returned a result with an exception set") caused by the
+    KeyboardInterrupt. The program still has to stop as interrupted, with status 130.
+    """
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, (KeyboardInterrupt, Terminated)):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
+
+
 def _progress(msg: str) -> None:
     print(msg, flush=True)
 
@@ -468,7 +484,13 @@ def main(argv=None) -> int:
             from .models._compiled import warm
 
             warm()  # numba's imports now, before the long work (sma_lab.models._compiled.warm)
-        return args.func(args)
+        try:
+            return args.func(args)
+        except SystemError as e:
+            signalled = _signal_behind(e)
+            if signalled is None:
+                raise
+            raise signalled from None
     except ValueError as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         print(f"{say}: error: {msg}", file=sys.stderr)

@@ -223,6 +223,27 @@ def test_interrupted_atomic_write_leaves_no_temp_file(tmp_path, monkeypatch):
     assert target.read_text() == "old"
 
 
+def test_a_ctrl_c_that_casadi_reports_as_a_system_error_still_exits_130(monkeypatch, tmp_path, capsys):
+    # seen in sma-lab reproduce: the SIGINT landed in DM.__array__, which raised SystemError from it
+    from sma_lab import cli
+
+    def interrupted_in_a_conversion(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as e:
+            raise SystemError("<function DM.__array__> returned a result with an exception set") from e
+
+    def broken(args):
+        raise SystemError("a real fault")
+
+    monkeypatch.setattr(cli, "_cmd_reproduce", interrupted_in_a_conversion)
+    assert cli.main(["reproduce", "--out", str(tmp_path / "r")]) == 130
+    assert "sma-lab reproduce: interrupted; nothing was written" in capsys.readouterr().err
+    monkeypatch.setattr(cli, "_cmd_reproduce", broken)
+    with pytest.raises(SystemError, match="a real fault"):  # any other SystemError is not hidden
+        cli.main(["reproduce", "--out", str(tmp_path / "r")])
+
+
 def test_main_restores_the_sigterm_handler(tmp_path):
     from sma_lab.cli import main
 
