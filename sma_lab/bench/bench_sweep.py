@@ -37,6 +37,7 @@ from .. import sweep
 
 N_NULL = 200
 ORDER = ("serial", "cluster", "cluster", "serial")  # ABBA: a linear drift of the machine cancels
+WORKERS = 2
 ROUNDS = 3  # rounds of ORDER (1 with --quick): a jump of the machine's speed weighs on one of them
 
 
@@ -66,7 +67,6 @@ WARM_GRID = {"kind": "closed_loop", "fixed": {"plant": "paper", "controller": "E
 
 def _warm(_=None):
     sweep.run_sweep(WARM_GRID, None, serial=True, progress=False, log=lambda m: None)
-    return os.getpid()
 
 
 def run(quick: bool = False) -> dict:
@@ -94,14 +94,14 @@ def run(quick: bool = False) -> dict:
     quiet = dict(progress=False, log=lambda m: None)
     null_grid = {"kind": "null", "seeds": N_NULL}
     serial_tables, cluster_tables, times, startups, warmups = [], [], [], [], []
-    client, pids = None, {}
+    client = None
 
     def open_cluster():
         t0 = time.perf_counter()
-        c = sweep.start_cluster(workers=2)
+        c = sweep.start_cluster(workers=WORKERS)
         startups.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        pids.update(c.run(_warm))
+        c.run(_warm)
         warmups.append(time.perf_counter() - t0)
         return c
 
@@ -159,7 +159,7 @@ def run(quick: bool = False) -> dict:
     # the same points' CPU time on the workers over serially: above 1, the same work cost more
     # instructions or cycles there (not a wait for a core, which the wall time alone shows)
     cpu_ratio = float(par["time_cpu_s"].sum() / serial["time_cpu_s"].sum())
-    return {"grid": grid, "points": n, "workers": 2, "quick": bool(quick),
+    return {"grid": grid, "points": n, "workers": WORKERS, "quick": bool(quick),
             "serial_s": round(serial_s, 3), "cluster_s": round(cluster_s, 3),
             "speedup": round(serial_s / cluster_s, 3), "acceptance_speedup": 1.7,
             "speedup_per_round": per_round,

@@ -481,11 +481,11 @@ class MPC(MPCBase):
                 iters += st.get("iter_count", 0)
         t = time.perf_counter() - t0
         ok = bool(st["success"])
-        z = np.asarray(sol["x"]).ravel()
+        z = sol["x"].ravel()
         if ok:
             self._z = z
-            self._lam_x = np.asarray(sol["lam_x"]).ravel()
-            self._lam_g = np.asarray(sol["lam_g"]).ravel()
+            self._lam_x = sol["lam_x"].ravel()
+            self._lam_g = sol["lam_g"].ravel()
         return self._result(z, p, ok, iters, t, st["return_status"])
 
 

@@ -86,7 +86,7 @@ class RTIMPC(MPCBase):
                               lbx=pb.lbx - z_bar, ubx=pb.ubx - z_bar)
         t = time.perf_counter() - t0
         ok = bool(st["success"])
-        z = z_bar + np.asarray(sol["x"]).ravel()
+        z = z_bar + sol["x"].ravel()
         if ok:
             self._z = z
         return self._result(z, p, ok, 1, t, st.get("return_status", ""))
