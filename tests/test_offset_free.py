@@ -191,6 +191,27 @@ def test_start_candidates_see_across_the_hysteresis_dead_zone():
     assert with_c.u - 0.5 > 0.2 and with_c.u - 0.5 > 2 * (without.u - 0.5)
 
 
+def test_start_candidates_find_a_move_of_intermediate_size_out_of_a_dead_band():
+    # heated, cooled for 0.9 s, then held at 0.55 A^2: the operators rest between their
+    # envelopes, 3 N/m below the reference. Neither a small move (3 or 10 % of the range: still
+    # inside the dead band) nor the top or the bottom of the range started IPOPT anywhere but on
+    # the flat "hold" (u stayed at 0.56 with the plan 3 N/m short: a steady error the
+    # disturbance state cannot remove, as on the rig's 150 -> 120 N/m step of seed 4); a
+    # candidate at some tenth of the range sees the way out.
+    m = AugmentedModel(PAPER, "output", 0.0, "current")
+    x = m.initial_state()
+    for u, n in ((0.9, 150), (0.0, 9), (0.55, 300)):
+        for _ in range(n):
+            x = m.step(x, u)
+    y_now = m.output(x)
+    limits = PlantLimits(u_max=1.0).with_output_range(80.6, 153.3)
+    s = MPCSettings(Np=15, Nc=3, Q=1.0, R=1.6e-3, weights="normalised", Q_terminal=3.0, du_max_frac=1.0)
+    st = MPC(m, s, limits).solve(x, 0.55, y_now + 3.0)
+    assert st.success
+    assert st.u > 0.55 + 0.1
+    assert abs(st.y_plan[-1] - (y_now + 3.0)) < 0.5 * 3.0
+
+
 def test_terminal_weight_needs_the_steady_output():
     m = AugmentedModel(PAPER, "output", 0.0, "current")
     limits = PlantLimits(u_max=1.0).with_output_range(80.6, 153.3)

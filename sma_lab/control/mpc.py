@@ -111,7 +111,7 @@ class MPCSettings:
     start_candidates : bool
         Start each solve from the best of a few candidate plans (default True): the shifted
         previous plan, holding the input, and moving it as fast as the increment bounds allow to
-        the top, the middle and the bottom of the input range; the candidate of lowest cost
+        each tenth of the input range (its ends included); the candidate of lowest cost
         starts IPOPT (or is the RTI's linearisation point); small moves of 3 % and 10 % of the
         range either way are candidates too. Inside a hysteresis loop the
         stiffness does not move for small input changes (the operators sit between their
@@ -334,12 +334,15 @@ class MPCProblem:
         self._cost_many = None
 
     def candidates(self, z_shift, u_prev: float) -> list:
-        """Candidate start plans: the shifted one, hold, the fastest moves to the top, the
-        middle and the bottom of the input range, and small moves of 3 % and 10 % of the range
-        either way (MPCSettings.start_candidates)."""
+        """Candidate start plans: the shifted one, hold, the fastest moves to each tenth of the
+        input range (its ends included), and small moves of 3 % and 10 % of the range either way
+        (MPCSettings.start_candidates)."""
         out = [np.asarray(z_shift, dtype=float), np.zeros(self.nz)]
         span = self.u_max - self.u_min
-        targets = [self.u_max, 0.5 * (self.u_min + self.u_max), self.u_min]
+        # the ends and every tenth of the range: from inside a dead band the way out can need a
+        # move of any size (a hold 5 N/m above the reference on the rig needed 0.48 -> ~0.3 A^2:
+        # neither a small move nor the bottom of the range, whose steady state overshoots)
+        targets = [self.u_min + i * span / 10 for i in range(10, -1, -1)]
         targets += [u_prev + f * span for f in (-0.1, -0.03, 0.03, 0.1)]  # small moves: a dead zone's edge
         lo, hi = self.du_min, self.du_max
         for target in targets:
