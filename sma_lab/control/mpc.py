@@ -496,7 +496,8 @@ def build_ipopt(problem: MPCProblem, s: MPCSettings, warm: bool = True):
     """The IPOPT solver of the MPC's NLP (built once; parameters enter at call time).
 
     warm=True: start from the given primal and dual point with a small barrier parameter (the
-    shifted previous solution is close to the new optimum); warm=False: IPOPT's defaults.
+    shifted previous solution is close to the new optimum); warm=False: IPOPT's defaults without
+    its gradient-based problem scaling (the retry of a failed warm solve, see below).
     """
     ca = problem.ca
     nlp = {"x": problem.z, "p": problem.p, "f": problem.cost, "g": problem.g}
@@ -504,5 +505,12 @@ def build_ipopt(problem: MPCProblem, s: MPCSettings, warm: bool = True):
     if warm:
         ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                       "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-3, "mu_strategy": "adaptive"})
+    else:
+        # the retry after a failed warm solve: no gradient-based scaling. IPOPT scales the
+        # objective by 100 / (its largest gradient) at the start point, and the soft bounds' exact
+        # penalty (slack_weight = 1e4 per N/m) makes that a factor 0.01 on the tracking terms; with
+        # a small move weight (R = 2.8e-5, the rig's tuning) a step onto the input's lower bound
+        # then ran into the 200-iteration limit from the shifted plan and from zero; unscaled, 27.
+        ipopt["nlp_scaling_method"] = "none"
     opts = {"expand": True, "print_time": False, "error_on_fail": False, "ipopt": ipopt}
     return ca.nlpsol("mpc_warm" if warm else "mpc_cold", "ipopt", nlp, opts)
