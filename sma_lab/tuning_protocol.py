@@ -115,11 +115,11 @@ def pi_start(setup) -> dict:
 # in the offset-free EKF-MPC). Each entry: (ratio, below, above). One knob keeps the MPC's compute in
 # budget (an MPC run costs some 30 times a PI's); Np, Nc and the disturbance noise stay at the
 # pipeline's defaults. R has no physical start point (the PI's is the ZN rule), so its coarse grid
-# spans the whole useful range at once, 1.6e-5 to 0.5: with the tuning score noisy by a few tenths
-# of a N/m between neighbours, an edge extension from a narrow grid stopped at the first rise (in
-# paper mode at R = 8.9e-3, never trying the 3e-4 region a wider search had found best). (A second
-# knob, the disturbance noise q_d, searched on a 4 x 4 grid with the same extensions, ended on the
-# rig at a worse point than this one-knob search: score 5.763 against 5.607.)
+# spans the whole useful range at once, 1.6e-5 to 0.5: the tuning score moves by a few tenths of a
+# N/m between neighbouring R (a closed loop through a hysteresis and an NLP is sensitive to the
+# last digit), and an edge extension from a narrow grid can stop at the first rise. (A second knob,
+# the disturbance noise q_d, searched on a 4 x 4 grid with the same extensions, ended on the rig at
+# a worse point than the one-knob search: score 5.763 against 5.607.)
 MPC_AXES = (
     {"R": (math.sqrt(10.0), 7, 2)},
 )
