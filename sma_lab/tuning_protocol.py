@@ -114,14 +114,9 @@ def pi_start(setup) -> dict:
 # follows whichever EKF-MPC the kit has (its R is the increment weight, normalised by the input range
 # in the offset-free EKF-MPC). Each entry: (ratio, below, above). One knob keeps the MPC's compute in
 # budget (an MPC run costs some 30 times a PI's); Np, Nc and the disturbance noise stay at the
-# pipeline's defaults. R has no physical start point (the PI's is the ZN rule), so its coarse grid
-# spans the whole useful range at once, 1.6e-5 to 0.5: the tuning score moves by a few tenths of a
-# N/m between neighbouring R (a closed loop through a hysteresis and an NLP is sensitive to the
-# last digit), and an edge extension from a narrow grid can stop at the first rise. (A second knob,
-# the disturbance noise q_d, searched on a 4 x 4 grid with the same extensions, ended on the rig at
-# a worse point than the one-knob search: score 5.763 against 5.607.)
+# pipeline's defaults.
 MPC_AXES = (
-    {"R": (math.sqrt(10.0), 7, 2)},
+    {"R": (math.sqrt(10.0), 1, 2)},
 )
 
 

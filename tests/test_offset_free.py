@@ -191,54 +191,6 @@ def test_start_candidates_see_across_the_hysteresis_dead_zone():
     assert with_c.u - 0.5 > 0.2 and with_c.u - 0.5 > 2 * (without.u - 0.5)
 
 
-def test_start_candidates_find_a_move_of_intermediate_size_out_of_a_dead_band():
-    # heated, cooled for 0.9 s, then held at 0.55 A^2: the operators rest between their
-    # envelopes, 3 N/m below the reference. Neither a small move (3 or 10 % of the range: still
-    # inside the dead band) nor the top or the bottom of the range started IPOPT anywhere but on
-    # the flat "hold" (u stayed at 0.56 with the plan 3 N/m short: a steady error the
-    # disturbance state cannot remove, as on the rig's 150 -> 120 N/m step of seed 4); a
-    # candidate at some tenth of the range sees the way out.
-    m = AugmentedModel(PAPER, "output", 0.0, "current")
-    x = m.initial_state()
-    for u, n in ((0.9, 150), (0.0, 9), (0.55, 300)):
-        for _ in range(n):
-            x = m.step(x, u)
-    y_now = m.output(x)
-    limits = PlantLimits(u_max=1.0).with_output_range(80.6, 153.3)
-    s = MPCSettings(Np=15, Nc=3, Q=1.0, R=1.6e-3, weights="normalised", Q_terminal=3.0, du_max_frac=1.0)
-    st = MPC(m, s, limits).solve(x, 0.55, y_now + 3.0)
-    assert st.success
-    assert st.u > 0.55 + 0.1
-    assert abs(st.y_plan[-1] - (y_now + 3.0)) < 0.5 * 3.0
-
-
-# A state of the rig's EKF-MPC (stored tuning's R = 2.8e-5) at the 150 -> 120 N/m step of seed 0,
-# where the warm solve ran into IPOPT's iteration limit (results.json's one solver failure).
-RIG_FAILED_STATE = [56.180578667465106, 4.728047387796571, 5.046073601272696, 4.828857901682908,
-                    4.5102580695596295, 4.191877692140885, 3.8736158006553585, 3.5554168253933103,
-                    3.2372510518505244, 2.9191027152029805, 2.6009634846218463, 2.2828289716989514,
-                    59.197080759301805, 11.305644873601654]
-
-
-def test_a_failed_warm_solve_is_recovered_by_the_unscaled_cold_retry():
-    setup = pipeline.rig_setup()
-    c = pipeline.make_ekf_mpc(setup, pipeline.MPC_SETTINGS.with_(R=2.8117066259517454e-05))
-    m, pb = c.mpc, c.mpc.problem
-    x = np.array(RIG_FAILED_STATE)
-    p = m._params(x, 0.0, 120.31)
-    bounds = {"lbx": pb.lbx, "ubx": pb.ubx, "lbg": pb.lbg, "ubg": pb.ubg}
-    # the problem: with IPOPT's gradient-based scaling (the warm solver's) no convergence in 200
-    # iterations; the retry solver, unscaled, converges (if the identified model ever changes so
-    # that the first line holds no longer, this test has lost its case: capture a new one)
-    m.solver(x0=np.zeros(pb.nz), p=p, **bounds)
-    assert not m.solver.stats()["success"]
-    m._cold(x0=np.zeros(pb.nz), p=p, **bounds)
-    assert m._cold.stats()["success"]
-    m._z = np.array([-2.494379823893502e-07, 1.4044344685253592e-08, 0.2887231170729001, 0.0])
-    st = m.solve(x, 0.0, 120.31)
-    assert st.success and st.u == pytest.approx(0.0, abs=1e-6) and st.du[-1] > 0.2
-
-
 def test_terminal_weight_needs_the_steady_output():
     m = AugmentedModel(PAPER, "output", 0.0, "current")
     limits = PlantLimits(u_max=1.0).with_output_range(80.6, 153.3)

@@ -111,7 +111,7 @@ class MPCSettings:
     start_candidates : bool
         Start each solve from the best of a few candidate plans (default True): the shifted
         previous plan, holding the input, and moving it as fast as the increment bounds allow to
-        each tenth of the input range (its ends included); the candidate of lowest cost
+        the top, the middle and the bottom of the input range; the candidate of lowest cost
         starts IPOPT (or is the RTI's linearisation point); small moves of 3 % and 10 % of the
         range either way are candidates too. Inside a hysteresis loop the
         stiffness does not move for small input changes (the operators sit between their
@@ -334,15 +334,12 @@ class MPCProblem:
         self._cost_many = None
 
     def candidates(self, z_shift, u_prev: float) -> list:
-        """Candidate start plans: the shifted one, hold, the fastest moves to each tenth of the
-        input range (its ends included), and small moves of 3 % and 10 % of the range either way
-        (MPCSettings.start_candidates)."""
+        """Candidate start plans: the shifted one, hold, the fastest moves to the top, the
+        middle and the bottom of the input range, and small moves of 3 % and 10 % of the range
+        either way (MPCSettings.start_candidates)."""
         out = [np.asarray(z_shift, dtype=float), np.zeros(self.nz)]
         span = self.u_max - self.u_min
-        # the ends and every tenth of the range: from inside a dead band the way out can need a
-        # move of any size (a hold 5 N/m above the reference on the rig needed 0.48 -> ~0.3 A^2:
-        # neither a small move nor the bottom of the range, whose steady state overshoots)
-        targets = [self.u_min + i * span / 10 for i in range(10, -1, -1)]
+        targets = [self.u_max, 0.5 * (self.u_min + self.u_max), self.u_min]
         targets += [u_prev + f * span for f in (-0.1, -0.03, 0.03, 0.1)]  # small moves: a dead zone's edge
         lo, hi = self.du_min, self.du_max
         for target in targets:
@@ -496,8 +493,7 @@ def build_ipopt(problem: MPCProblem, s: MPCSettings, warm: bool = True):
     """The IPOPT solver of the MPC's NLP (built once; parameters enter at call time).
 
     warm=True: start from the given primal and dual point with a small barrier parameter (the
-    shifted previous solution is close to the new optimum); warm=False: IPOPT's defaults without
-    its gradient-based problem scaling (the retry of a failed warm solve, see below).
+    shifted previous solution is close to the new optimum); warm=False: IPOPT's defaults.
     """
     ca = problem.ca
     nlp = {"x": problem.z, "p": problem.p, "f": problem.cost, "g": problem.g}
@@ -505,12 +501,5 @@ def build_ipopt(problem: MPCProblem, s: MPCSettings, warm: bool = True):
     if warm:
         ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                       "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-3, "mu_strategy": "adaptive"})
-    else:
-        # the retry after a failed warm solve: no gradient-based scaling. IPOPT scales the
-        # objective by 100 / (its largest gradient) at the start point, and the soft bounds' exact
-        # penalty (slack_weight = 1e4 per N/m) makes that a factor 0.01 on the tracking terms; with
-        # a small move weight (R = 2.8e-5, the rig's tuning) a step onto the input's lower bound
-        # then ran into the 200-iteration limit from the shifted plan and from zero; unscaled, 27.
-        ipopt["nlp_scaling_method"] = "none"
     opts = {"expand": True, "print_time": False, "error_on_fail": False, "ipopt": ipopt}
     return ca.nlpsol("mpc_warm" if warm else "mpc_cold", "ipopt", nlp, opts)
