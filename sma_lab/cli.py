@@ -369,7 +369,8 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--only", action="append", default=None,
                     help="tune only this controller (repeatable); the others of an existing --out are kept")
     tu.add_argument("--cache", default=None,
-                    help="folder keeping every tuning run's points (a rerun computes only the missing ones)")
+                    help="folder keeping every tuning run's points (a rerun of the same code computes "
+                         "only the missing ones)")
     tu.set_defaults(func=_cmd_tune)
     sw = sub.add_parser("sweep", help="run a grid of closed-loop runs, EKF studies or fits on Dask")
     sw.add_argument("grid", nargs="?", default=None, help="the grid (JSON; see --example)")

@@ -257,8 +257,9 @@ def search(controller: str, axes: dict, fixed: dict, seeds, score, run_kwargs: d
     log : callable
         Progress lines.
     cache : str or pathlib.Path, optional
-        A folder where every sweep of the search keeps its points (a rerun computes only the
-        missing ones).
+        A folder where every sweep of the search keeps its points (a rerun of the same code
+        computes only the missing ones; each sweep's folder is keyed by its grid and by the
+        package's source digest, sma_lab._cache.source_digest, so an edited kit computes afresh).
 
     Returns
     -------
@@ -280,9 +281,13 @@ def search(controller: str, axes: dict, fixed: dict, seeds, score, run_kwargs: d
         space = {k: sorted({p[i] for p in todo}) for i, k in enumerate(names)}
         kw = dict(run_kwargs)
         if cache is not None:
+            from ._cache import source_digest
             from .sweep import _digest, tuning_grid
 
-            kw["out"] = Path(cache) / _digest(tuning_grid(controller, space, fixed, list(seeds)))[:16]
+            # keyed by the code too: a sweep folder of the same grid made by another version of
+            # the kit (an edited controller) would otherwise hand back its old scores
+            key = {"grid": tuning_grid(controller, space, fixed, list(seeds)), "code": source_digest()}
+            kw["out"] = Path(cache) / _digest(key)[:16]
         tab = tuning_table(controller, space, fixed, list(seeds), score=score, **kw)
         for row in tab.to_dict("records"):
             cols = ("score_mean", "score_ci_low", "score_ci_high", "rmse_mean", "input_tv_mean")

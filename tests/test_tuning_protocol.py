@@ -42,6 +42,29 @@ def test_search_extends_an_edge_and_ends_inside(monkeypatch):
     assert len(res["points"]) == len({(p["Kp"], p["Ti"]) for p in res["points"]})  # each point once
 
 
+def test_search_cache_is_keyed_by_the_code_as_well_as_the_grid(monkeypatch, tmp_path):
+    # an edited kit must not be handed the scores its previous version left in --cache
+    outs = []
+
+    def table(controller, space, fixed, seeds, score=None, **kw):
+        outs.append(kw["out"])
+        return _fake_table({"Kp": 1.0}, [])(controller, space, fixed, seeds, score)
+
+    monkeypatch.setattr(sweep, "tuning_table", table)
+    axes = {"Kp": tp.Axis(1.0, 2.0, 1, 1)}
+
+    def folders(code):
+        monkeypatch.setattr("sma_lab._cache.source_digest", lambda: code)
+        outs.clear()
+        tp.search("PID", axes, {"plant": "paper"}, [1], None, {}, refine=False, log=lambda s: None,
+                  cache=tmp_path)
+        return list(outs)
+
+    a, a_again, b = folders("a" * 64), folders("a" * 64), folders("b" * 64)
+    assert a == a_again and a and all(p.parent == tmp_path for p in a)
+    assert not set(a) & set(b)
+
+
 def test_search_reports_a_point_left_on_a_hard_bound(monkeypatch):
     monkeypatch.setattr(sweep, "tuning_table", _fake_table({"R": 1e3}, []))
     res = tp.search("EKF-MPC", {"R": tp.Axis(1.0, 10.0, 1, 1, hi=100.0)}, {}, [1], None, {},
