@@ -155,6 +155,20 @@ def test_an_output_folder_of_another_grid_or_of_other_files_is_refused(tmp_path)
     assert (tmp_path / "mine" / "notes.txt").read_text() == "keep me"
 
 
+def test_an_output_folder_of_another_version_of_the_code_is_refused(tmp_path, monkeypatch):
+    out = tmp_path / "s"
+    sweep.run_sweep(_pid_grid(seeds=1), out, serial=True, **QUIET)
+    assert (out / "code.json").is_file()
+    sweep.run_sweep(_pid_grid(seeds=1), out, serial=True, **QUIET)  # the same code: resumed
+    monkeypatch.setattr("sma_lab._cache.source_digest", lambda: "f" * 64)
+    before = sorted(p.name for p in (out / "points").iterdir())
+    with pytest.raises(ValueError, match="another version of sma_lab"):
+        sweep.run_sweep(_pid_grid(seeds=1), out, serial=True, **QUIET)
+    assert sorted(p.name for p in (out / "points").iterdir()) == before  # nothing touched
+    (out / "code.json").unlink()  # a folder from before code.json existed: resumed as it is
+    sweep.run_sweep(_pid_grid(seeds=1), out, serial=True, **QUIET)
+
+
 # --- nothing lost: interruption and resume, a killed worker -------------------------------------------
 def test_an_interrupted_sweep_reruns_only_the_missing_points(tmp_path):
     grid = _pid_grid(seeds=8, step_s=10.0)

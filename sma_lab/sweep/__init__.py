@@ -35,8 +35,9 @@ same seed (common random numbers: the differences between controllers are paired
 column of a row but the ``time_*`` ones is a pure function of the point.
 
 **Nothing lost.** Each finished point is written at once as ``DIR/points/<id>.json`` (atomic
-rename); a rerun with the same grid and DIR computes only the points missing there; a point
-that raises is recorded with its error (status "error") and the sweep goes on; a worker that
+rename); a rerun with the same grid, DIR and code computes only the points missing there (a DIR
+whose ``code.json`` names other sma_lab sources is refused: results of two versions never mix); a
+point that raises is recorded with its error (status "error") and the sweep goes on; a worker that
 dies takes no result with it (Dask reschedules its tasks on the others). At the end (and on an
 interruption) the rows are consolidated, in grid order, into ``DIR/results.csv`` (and
 ``results.parquet`` when pyarrow is installed), with ``DIR/grid.json`` and ``DIR/sweep.json``

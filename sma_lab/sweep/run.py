@@ -193,6 +193,34 @@ def _write_table(out: Path, table) -> list[str]:
     return written
 
 
+CODE_NAME = "code.json"  # beside grid.json: the digest of the sma_lab sources that computed the points
+
+
+def _code_record() -> dict:
+    from .._cache import source_digest
+
+    return {"sma_lab_source_sha256": source_digest()}
+
+
+def _check_code(out: Path) -> None:
+    """Refuse to resume a folder whose points another version of the package computed.
+
+    A folder without code.json (written before the file existed) is resumed as it is.
+    """
+    cfile = out / CODE_NAME
+    if not cfile.exists():
+        return
+    try:
+        old = json.loads(cfile.read_text(encoding="utf-8"))["sma_lab_source_sha256"]
+    except (json.JSONDecodeError, KeyError, TypeError):
+        raise ValueError(f"{cfile} is not a code record of sma-lab; choose another output folder") from None
+    new = _code_record()["sma_lab_source_sha256"]
+    if old != new:
+        raise ValueError(f"{out} holds points computed by another version of sma_lab (source digest "
+                         f"{str(old)[:12]}, this one {new[:12]}): resuming would mix their results; "
+                         "choose another output folder")
+
+
 def _read_out(out: Path, grid: dict) -> dict:
     """Check that out is new, empty or holds this grid, and read the finished points in it."""
     if out.exists() and not out.is_dir():
@@ -208,6 +236,7 @@ def _read_out(out: Path, grid: dict) -> dict:
         if _canonical(old) != _canonical(grid):
             raise ValueError(f"{out} holds the results of another grid (its grid.json differs); "
                              "choose another output folder")
+        _check_code(out)
     elif any(out.iterdir()):
         raise ValueError(f"{out} is not empty and holds no sweep (no grid.json); "
                          "choose another output folder")
@@ -277,6 +306,7 @@ def run_sweep(grid: dict, out=None, *, client=None, scheduler: str | None = None
         try:
             text = json.dumps(_strict(grid), indent=2, sort_keys=True, allow_nan=False)
             atomic_write_text(out / "grid.json", text + "\n")
+            atomic_write_text(out / CODE_NAME, json.dumps(_code_record()) + "\n", overwrite=True)
         except BaseException:
             if own_client:
                 stop_cluster(client)
