@@ -306,7 +306,8 @@ def run_sweep(grid: dict, out=None, *, client=None, scheduler: str | None = None
         try:
             text = json.dumps(_strict(grid), indent=2, sort_keys=True, allow_nan=False)
             atomic_write_text(out / "grid.json", text + "\n")
-            atomic_write_text(out / CODE_NAME, json.dumps(_code_record()) + "\n", overwrite=True)
+            code = json.dumps(_code_record(), allow_nan=False)
+            atomic_write_text(out / CODE_NAME, code + "\n", overwrite=True)
         except BaseException:
             if own_client:
                 stop_cluster(client)
