@@ -6,7 +6,9 @@ plant it will drive.
 - **Identification** (``identify_rig``): the paper's protocol on the rig (heat at the supply's
   I_max until the thermocouple reads A_f, then cool; Section 2.4), recorded at 0.01 s; the thermal
   model by an output-error fit through the rig's own thermocouple lag (its datasheet, RigParams.
-  tc_lag), resampled to the control period; the SGPI by sma_lab.identify (PSO and refinement).
+  tc_lag), resampled to the control period; the SGPI by sma_lab.identify (PSO and refinement),
+  fitted against the spring's own temperature as that thermal model reconstructs it from the
+  current (``spring_temperature``), not against the lagging thermocouple.
 - **Limits**: the input range is the plant's supply ([0, I_max^2] A^2); the reachable output
   range is the identified model's, from its cold stiffness at ambient to its peak after heating
   to the steady temperature at full supply (``output_range``).
@@ -163,7 +165,8 @@ class Identification:
 
     preset: thermal + SGPI model at the control period; thermal_rmse [degC] and sgpi_rmse [N/m]:
     the fits' output errors on the identification record; output_range [N/m] of the model;
-    record: the identification run (sma_lab.plants.rig.RigRecord); I_A: its heating current.
+    record: the identification run (sma_lab.plants.rig.RigRecord); I_A: its heating current;
+    against: the temperature the SGPI was fitted against ('spring' or 'sensor', identify_rig).
     """
 
     preset: Preset
@@ -172,6 +175,7 @@ class Identification:
     output_range: tuple
     record: object
     I_A: float
+    against: str = "spring"
 
     def to_dict(self) -> dict:
         """JSON-ready numbers (the "identification" of `sma-lab compare`)."""
@@ -180,12 +184,13 @@ class Identification:
                 "thermal": {"a_c": th.a_c, "b_c": th.b_c, "c_c": th.c_c, "Ts": th.Ts,
                             "time_constant_s": th.time_constant_zoh, "rmse_degC": self.thermal_rmse},
                 "sgpi": {"params": {k: float(v) for k, v in self.preset.hysteresis.__dict__.items()},
-                         "rmse_N_per_m": self.sgpi_rmse},
+                         "rmse_N_per_m": self.sgpi_rmse, "fitted_against": self.against},
                 "output_range_N_per_m": list(self.output_range)}
 
 
 @lru_cache(maxsize=8)
-def identify_rig(params: RigParams = DEFAULT_RIG, seed: int = 0, Ts: float = 0.1) -> Identification:
+def identify_rig(params: RigParams = DEFAULT_RIG, seed: int = 0, Ts: float = 0.1,
+                 against: str = "spring") -> Identification:
     """The controllers' model from a rig's identification run (module docstring).
 
     Parameters
@@ -196,6 +201,10 @@ def identify_rig(params: RigParams = DEFAULT_RIG, seed: int = 0, Ts: float = 0.1
         The rig's noise seed and the PSO's seed.
     Ts : float
         The control period the thermal model is resampled to [s].
+    against : str
+        The temperature the SGPI is fitted against: 'spring' (default: reconstructed by the
+        thermal fit, spring_temperature) or 'sensor' (the thermocouple's readings, as the kit
+        did before; notebook 06 compares the two).
 
     Returns
     -------
@@ -208,25 +217,62 @@ def identify_rig(params: RigParams = DEFAULT_RIG, seed: int = 0, Ts: float = 0.1
     source), so notebooks, sweep workers and commands identify each rig once.
     """
     from ._cache import cached
+    from ._checks import check_choice
 
-    return cached("identify_rig", (params, int(seed), float(Ts)), lambda: _identify_rig(params, seed, Ts))
+    check_choice("against", against, ("spring", "sensor"))
+    return cached("identify_rig", (params, int(seed), float(Ts), against),
+                  lambda: _identify_rig(params, seed, Ts, against))
 
 
-def _identify_rig(params: RigParams, seed: int, Ts: float) -> Identification:
+def spring_temperature(rec, thermal_params) -> np.ndarray:
+    """The spring's temperature [degC] during a record, reconstructed by a thermal model from the current.
+
+    The thermocouple lags the spring (a first-order lag of ~0.2 s on the default rig, seconds on
+    a slow sensor), and the lag depends on how fast the spring heats: during the identification's
+    full-current heating the spring leads the reading by several degC, at a hold of the staircase
+    by none. A hysteresis model fitted against the *reading* learns the fast heating's shifted
+    branch as if it were the spring's: on the default rig it then predicted a 62 degC hold from
+    the cold state 20 N/m too stiff (notebook 06 shows it). Fitted against the spring's
+    temperature the map holds at any heating rate, and the EKF-MPC, whose model carries the
+    thermocouple as a state of its own, drives it by the spring's temperature ('next').
+
+    Parameters
+    ----------
+    rec : sma_lab.plants.rig.RigRecord
+        The record (current_A held from each sample to the next; the first reading at rest, where
+        the thermocouple reads the spring).
+    thermal_params : sma_lab.params.ThermalParams
+        The thermal model at the record's period (thermal.fit_output_error of the record).
+
+    Returns
+    -------
+    numpy.ndarray
+        T[k] [degC] at each sample of the record.
+    """
+    from .models import thermal
+
+    u = np.asarray(rec.current_A, dtype=float) ** 2
+    return thermal.simulate(thermal_params, u[:-1], float(rec.temperature_degC[0]))
+
+
+def _identify_rig(params: RigParams, seed: int, Ts: float, against: str) -> Identification:
     from . import identify
     from .models import thermal
     from .plants.rig import identification_experiment
 
     rec = identification_experiment(params, seed=seed, Ts=IDENTIFICATION_TS)
     th = thermal.fit_output_error(rec.temperature_degC, rec.current_A**2, rec.Ts, sensor_lag_s=params.tc_lag)
-    hy = identify.fit(rec.temperature_degC, rec.stiffness_N_per_m, "sgpi", seed=seed)
+    T_fit = spring_temperature(rec, th.params) if against == "spring" else rec.temperature_degC
+    hy = identify.fit(T_fit, rec.stiffness_N_per_m, "sgpi", seed=seed)
     which = "the default rig" if params == DEFAULT_RIG else "a custom RigParams"
     preset = Preset(thermal=thermal.resample(th.params, Ts), hysteresis=hy.params, n_ops=hy.n_ops,
                     eps=hy.eps, T0=float(rec.temperature_degC[0]),
                     source=f"identified from sma_lab.plants.rig.identification_experiment({which}, "
-                           f"seed={seed}, Ts={IDENTIFICATION_TS:g})")
+                           f"seed={seed}, Ts={IDENTIFICATION_TS:g}); SGPI against the "
+                           + ("spring's temperature reconstructed by the thermal fit" if against == "spring"
+                              else "thermocouple's readings"))
     return Identification(preset, th.rmse, hy.metrics["rmse"], output_range(preset, params.I_max ** 2), rec,
-                          float(rec.meta["I"]))
+                          float(rec.meta["I"]), against)
 
 
 def rig_setup(params: RigParams = DEFAULT_RIG, seed: int = 0) -> Setup:
@@ -295,8 +341,8 @@ def mpc_defaults(setup: Setup, settings: MPCSettings | None = None, **changes) -
     """The keyword arguments of the pipeline's EKF-MPC for a set-up (sma_lab.control.ekf_mpc.EKFMPC).
 
     The thermocouple lag state comes from the set-up's sensors; the operators are driven by T(k)
-    in paper mode (the plant is the paper's eq. 20) and by the thermocouple's T_tc(k+1) on a rig
-    (its SGPI is fitted to y[k] against the thermocouple's T_meas[k]: sma_lab.models.augmented).
+    in paper mode (the plant is the paper's eq. 20) and by the spring's T(k+1) on a rig (its SGPI
+    is fitted to y[k] against the spring's reconstructed temperature T[k]: spring_temperature).
 
     Parameters
     ----------
@@ -314,7 +360,7 @@ def mpc_defaults(setup: Setup, settings: MPCSettings | None = None, **changes) -
     """
     paper_mode = setup.mode == "paper"
     out = {"settings": MPC_SETTINGS if settings is None else settings, "disturbance": MPC_DISTURBANCE,
-           "q_d": MPC_Q_D, "sensors": setup.sensors, "drive": "current" if paper_mode else "sensor",
+           "q_d": MPC_Q_D, "sensors": setup.sensors, "drive": "current" if paper_mode else "next",
            "q_w_scale": 1.0 if paper_mode else MPC_Q_W_SCALE_RIG}
     unknown = set(changes) - set(out) - {"solver", "P0"}
     if unknown:
@@ -352,8 +398,9 @@ def mpc_noise(setup: Setup, disturbance: str = MPC_DISTURBANCE) -> NoiseSpec:
     A rig's R_a (rig_setup) is the identification's residual variance: the *model's* error taken
     as sensor noise. With a disturbance state the model's error has its own place, and a filter
     told that a 0.1 N/m sensor is a 3 N/m one trusts the model over the measurement: on the thick
-    wire (an SGPI whose heating branch sits ~9 degC early) the estimate then stayed 10 N/m above
-    the measured stiffness for seconds while the MPC held the wrong input.
+    wire (with an SGPI fitted against the thermocouple, whose heating branch sat ~9 degC early) the
+    estimate then stayed 10 N/m above the measured stiffness for seconds while the MPC held the
+    wrong input.
 
     Parameters
     ----------

@@ -5,8 +5,12 @@ What `sma-lab tune` runs and what sma_lab.pipeline and `sma-lab reproduce` read 
 - **Tuning staircase** (``TUNING_LEVELS``, ``TUNING_STEP_S``): other levels than Table 5's
   (80 -> 100 -> 135 -> 105 -> 145 -> 95 N/m in the paper's model range, up and down steps of
   several sizes), scaled into each plant's identified range like Table 5's
-  (sma_lab.pipeline.scaled_levels), 20 s per level; other seeds (``TUNING_SEEDS``, and the sweep
-  hashes them with the point, so the noise is not that of the scored seeds 0, 1, ...).
+  (sma_lab.pipeline.scaled_levels), 40 s per level like the scored staircase (with 20 s levels
+  the score was the steps' first seconds: it could not see an oscillation that grows over a
+  level, which Table 5's limit-cycle metric reads in a level's last 10 s); four other seeds
+  (``TUNING_SEEDS``, and the sweep hashes them with the point, so the noise is not that of the
+  scored seeds 0, 1, ...): with two, neighbouring points of a grid differed by a few tenths of a
+  N/m that no trend explained (docs/control_scores.md).
 - **Objective**, the same for every controller (sma_lab.sweep.tv_score): mean step RMSE [N/m]
   + ``TV_COST`` x mean step input total variation / u_max. TV_COST = 0.01 N/m per input range:
   the rig's chattering EKF-MPC of issue 11 (total variation 111 A^2 per step) pays 1.1 N/m, a
@@ -33,8 +37,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 TUNING_LEVELS = (80.0, 100.0, 135.0, 105.0, 145.0, 95.0)  # [N/m] in the paper's model range
-TUNING_STEP_S = 20.0  # [s] per level
-TUNING_SEEDS = (101, 102)  # sweep seeds of the tuning runs (Table 5 is scored on plant seeds 0, 1, ...)
+TUNING_STEP_S = 40.0  # [s] per level, as Table 5's
+TUNING_SEEDS = (101, 102, 103, 104)  # sweep seeds of the tuning runs (Table 5 is scored on seeds 0, 1, ...)
 TV_COST = 0.01  # [N/m] per input range u_max of mean step input total variation
 MAX_EXTEND = 3  # rounds of edge extension per controller
 CONTROLLERS = ("PID", "Feedforward", "EKF-MPC")
@@ -70,7 +74,7 @@ class Axis:
     def fix(self, v: float) -> float:
         """v within the bounds (and rounded for an integer knob)."""
         v = min(max(float(v), self.lo), self.hi)
-        return float(round(v)) if self.integer else v
+        return int(round(v)) if self.integer else v
 
     def grid(self) -> list:
         """The coarse grid's values, ascending and distinct."""
@@ -112,9 +116,11 @@ def pi_start(setup) -> dict:
 # The MPC's knobs, by preference: the first group whose knobs the sweep registers is searched
 # (sma_lab.sweep.KINDS["closed_loop"]), each around the knob's registered default, so the protocol
 # follows whichever EKF-MPC the kit has (its R is the increment weight, normalised by the input range
-# in the offset-free EKF-MPC). Each entry: (ratio, below, above). One knob keeps the MPC's compute in
-# budget (an MPC run costs some 30 times a PI's); Np, Nc and the disturbance noise stay at the
-# pipeline's defaults.
+# in the offset-free EKF-MPC). Each entry: Axis's arguments after the start (ratio, below, above[,
+# lo, hi, integer]). One knob: the control horizon Nc as a second one (3, 6, 12 around R's grid)
+# was tried and left the search path-dependent, its choice worse than the one-knob search's on the
+# thick wire (docs/control_scores.md); Np, Nc and the disturbance noise stay at the pipeline's
+# defaults.
 MPC_AXES = (
     {"R": (math.sqrt(10.0), 1, 2)},
 )
@@ -291,7 +297,7 @@ def search(controller: str, axes: dict, fixed: dict, seeds, score, run_kwargs: d
         tab = tuning_table(controller, space, fixed, list(seeds), score=score, **kw)
         for row in tab.to_dict("records"):
             cols = ("score_mean", "score_ci_low", "score_ci_high", "rmse_mean", "input_tv_mean")
-            done[_key(row, names)] = {**{k: float(row[k]) for k in names},
+            done[_key(row, names)] = {**{k: axes[k].fix(row[k]) for k in names},
                                       **{c: _num(row[c]) for c in cols if c in row},
                                       "n": int(row["n"]), "errors": int(row["errors"])}
 

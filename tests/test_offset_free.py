@@ -215,7 +215,30 @@ def test_rig_filter_uses_the_sensors_noise_when_a_disturbance_carries_the_model_
     np.testing.assert_array_equal(r.Q, noise.Q)
     assert pipeline.mpc_noise(setup, "none") is noise
     kw = pipeline.mpc_defaults(setup)
-    assert kw["drive"] == "sensor" and kw["q_w_scale"] == pipeline.MPC_Q_W_SCALE_RIG
+    assert kw["drive"] == "next" and kw["q_w_scale"] == pipeline.MPC_Q_W_SCALE_RIG
     c = pipeline.make_ekf_mpc(setup)
-    assert c.model.i_tc is not None and c.model.i_dy is not None and c.model.drive == "sensor"
+    assert c.model.i_tc is not None and c.model.i_dy is not None and c.model.drive == "next"
     assert c.noise.R[1, 1] == pytest.approx(0.11 ** 2)
+
+
+def test_the_rigs_sgpi_is_fitted_against_the_springs_temperature_and_holds_at_any_heating_rate():
+    # The identification heats at full current, where the thermocouple lags the spring by degrees;
+    # the staircase holds, where it does not lag at all. An SGPI fitted against the reading learns
+    # the fast heating's shifted branch (the hold at u = 0.5 from the cold state: 103.6 N/m predicted,
+    # 82.7 true); fitted against the reconstructed spring temperature it predicts holds it never saw.
+    from sma_lab.models.hysteresis import model_for
+    from sma_lab.plants.rig import hold_experiment
+
+    ident = pipeline.identify_rig()
+    rec = ident.record
+    from sma_lab.models import thermal
+
+    T_hat = pipeline.spring_temperature(rec, thermal.resample(ident.preset.thermal, rec.Ts))
+    assert np.sqrt(np.mean((T_hat - rec.truth["T_degC"]) ** 2)) < 0.3  # the reconstruction [degC]
+    assert np.sqrt(np.mean((rec.temperature_degC - rec.truth["T_degC"]) ** 2)) > 1.0  # the lag it removes
+    held = hold_experiment(seed=5)
+    start, k = held.meta["holds_start"], held.truth["k_N_per_m"]
+    p = ident.preset
+    y = model_for(p.hysteresis, p.n_ops, p.eps).simulate(held.truth["T_degC"])
+    assert np.sqrt(np.mean((y[start:] - k[start:]) ** 2)) < 5.0  # a fit against the reading: 10.9 N/m
+    assert pipeline.mpc_defaults(pipeline.rig_setup())["drive"] == "next"

@@ -14,6 +14,7 @@ from sma_lab.plants.rig import (
     LiangRogers,
     Rig,
     RigParams,
+    hold_experiment,
     identification_experiment,
     stiffness_eq16,
 )
@@ -317,6 +318,28 @@ def test_record_current_is_held_until_the_next_sample_so_the_zoh_model_fits_exac
         truth = DEFAULT_RIG.thermal_model().discretize(rec.Ts, "zoh")
         for name in ("a_c", "b_c", "c_c"):
             assert getattr(f.params, name) == pytest.approx(getattr(truth, name), rel=1e-8), (dec, name)
+
+
+def test_hold_experiment_continues_the_identification_run_with_its_holds_and_the_record_conventions():
+    rec = hold_experiment(QUIET, fractions=(0.5, 0.0), hold_s=2.0, Ts=0.1)
+    ident = identification_experiment(QUIET, Ts=0.1)
+    h0 = rec.meta["holds_start"]
+    assert h0 == len(ident) and len(rec) == h0 + 40
+    np.testing.assert_array_equal(rec.temperature_degC[:h0], ident.temperature_degC)
+    np.testing.assert_allclose(rec.current_A[h0 - 1:h0 + 19], math.sqrt(0.5))  # held from row k to k+1
+    np.testing.assert_array_equal(rec.current_A[h0 + 19:], 0.0)
+    f = thermal.fit(rec.temperature_degC, rec.current_A**2, rec.Ts)  # the ZOH model fits it exactly
+    truth = DEFAULT_RIG.thermal_model().discretize(rec.Ts, "zoh")
+    assert f.params.b_c == pytest.approx(truth.b_c, rel=1e-8)
+    assert rec.truth["k_N_per_m"].shape == rec.time_s.shape
+
+
+@pytest.mark.parametrize("kw, name", [
+    ({"fractions": (0.5, 1.2)}, "fractions"), ({"fractions": ()}, "fractions"), ({"hold_s": 0.0}, "hold_s"),
+    ({"params": "rig"}, "params")])
+def test_hold_experiment_rejects_bad_arguments(kw, name):
+    with pytest.raises(ValueError, match=name):
+        hold_experiment(**kw)
 
 
 def test_the_input_is_u_equal_to_I_squared():

@@ -65,6 +65,24 @@ def test_search_cache_is_keyed_by_the_code_as_well_as_the_grid(monkeypatch, tmp_
     assert not set(a) & set(b)
 
 
+def test_an_integer_knob_is_searched_and_extended_with_integers(monkeypatch):
+    # the sweep's table hands a horizon back as a float (a DataFrame column): the search must pass
+    # integers on to the next sweep (an integer knob refuses 3.0) and choose one
+    calls = []
+    fake = _fake_table({"Nc": 12.0}, calls)
+
+    def table(controller, space, fixed, seeds, score=None, **kw):
+        assert all(type(v) is int for v in space["Nc"]), space
+        return fake(controller, space, fixed, seeds, score).astype({"Nc": float})
+
+    monkeypatch.setattr(sweep, "tuning_table", table)
+    ax = tp.Axis(3, 2.0, 0, 1, lo=1.0, hi=15.0, integer=True)
+    assert ax.grid() == [3, 6] and all(type(v) is int for v in ax.grid())
+    res = tp.search("EKF-MPC", {"Nc": ax}, {}, [1], None, {}, log=lambda s: None)
+    assert res["chosen"]["Nc"] == 12 and type(res["chosen"]["Nc"]) is int
+    assert res["extended"][0]["values"] == [12, 15]  # 24 is past the hard bound 15
+
+
 def test_search_reports_a_point_left_on_a_hard_bound(monkeypatch):
     monkeypatch.setattr(sweep, "tuning_table", _fake_table({"R": 1e3}, []))
     res = tp.search("EKF-MPC", {"R": tp.Axis(1.0, 10.0, 1, 1, hi=100.0)}, {}, [1], None, {},
@@ -95,6 +113,8 @@ def test_stored_tunings_hold_their_command_grid_and_an_interior_choice(path):
     doc = json.loads(path.read_text(encoding="utf-8"))  # strict JSON
     assert doc["command"].startswith("sma-lab tune") and not doc["quick"]
     assert doc["staircase"]["levels_paper_range"] == list(tp.TUNING_LEVELS)
+    # made by the protocol as it is: its level length and its seeds
+    assert doc["staircase"]["step_s"] == tp.TUNING_STEP_S and doc["seeds"] == list(tp.TUNING_SEEDS)
     assert doc["objective"]["tv_cost"] == tp.TV_COST and doc["versions"]
     assert set(doc["controllers"]) <= set(tp.CONTROLLERS) and "PID" in doc["controllers"]
     for name, r in doc["controllers"].items():

@@ -94,6 +94,9 @@ def test_reproduce_quick_from_the_installed_package(installed):
     res = json.loads((installed["work"] / "results" / "results.json").read_text())
     assert res["quick"] is True
     assert {"model", "identification", "ekf"} <= set(res)
+    ctrl = res["identification"]["rig_controller_model"]  # beside Table 2: the rig MPC's own fit
+    assert ctrl["fitted_against"] == "spring"
+    assert 0 < ctrl["rmse"] < res["identification"]["rig"]["sgpi"]["rmse"]  # 0.46 vs 0.81 N/m
     assert (installed["work"] / "results" / "report.html").is_file()
 
 

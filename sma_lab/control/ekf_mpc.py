@@ -64,8 +64,8 @@ class EKFMPC:
         temperature as a state (default None: no lag).
     drive : str, optional
         Which temperature drives the model's operators: 'current' (default, the paper's eq. 20),
-        'next' or 'sensor' (the thermocouple's, which a rig's SGPI is fitted against;
-        sma_lab.models.augmented).
+        'next' (the spring's T(k+1), which a rig's SGPI is fitted against:
+        sma_lab.pipeline.spring_temperature) or 'sensor' (the thermocouple's; sma_lab.models.augmented).
     q_w_scale : float
         Factor on the operators' process noise std in the filter (default 1). Below 1 the
         filter keeps the operators on the model's own trajectory and puts the model's error

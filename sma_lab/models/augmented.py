@@ -19,12 +19,13 @@ Which temperature drives the operators (``drive``): 'current' is the paper's eq.
 w(k+1) = play(T(k), w(k)), one sample of delay between temperature and stiffness; 'next' is
 w(k+1) = play(T(k+1), w(k)), the convention of the hysteresis contract (y[k] is the output after
 applying T[k]) and of the identification, which fits the SGPI to y[k] against T[k] (a physical
-spring's stiffness follows its temperature without a sample of delay). A third, 'sensor', drives them by the
-thermocouple's junction temperature T_tc(k+1): a rig's SGPI is identified from the
-*thermocouple's* readings (sma_lab.pipeline.identify_rig fits y[k] against T_meas[k]), so its
-envelopes are those of the lagged temperature, and the model is only consistent with its own
-identification when the same lagged temperature drives it. The paper-mode plant is the 'current'
-model, so paper mode keeps 'current'; a rig takes 'sensor' (notebook 06 compares the three).
+spring's stiffness follows its temperature without a sample of delay; sma_lab.pipeline.identify_rig
+fits it against the spring's temperature reconstructed from the current by the thermal fit). A
+third, 'sensor', drives them by the thermocouple's junction temperature T_tc(k+1), for an SGPI
+fitted against the thermocouple's readings: its envelopes are then those of the lagged
+temperature, which lags by an amount that depends on the heating rate, so such a model is right
+at the identification's heating rate only (notebook 06). The paper-mode plant is the 'current'
+model, so paper mode keeps 'current'; a rig takes 'next' (notebook 06 compares them).
 
 Why both by default: the filter measures two outputs, T and y, and offset-free estimation needs
 as many integrating disturbances as measured outputs (Pannocchia & Rawlings 2003: with fewer, a
@@ -77,8 +78,8 @@ class AugmentedModel(StateSpaceModel):
         Thermocouple time constant [s] (>= 0; 0: no lag state, the measurement is T itself).
     drive : str
         'current' (operators driven by T(k), the paper's eq. 20), 'next' (by T(k+1), the
-        contract's convention) or 'sensor' (by the thermocouple's T_tc(k+1): the temperature an
-        SGPI identified from thermocouple readings was fitted against; module docstring).
+        contract's convention, a rig's identified SGPI) or 'sensor' (by the thermocouple's
+        T_tc(k+1), for an SGPI fitted against thermocouple readings; module docstring).
 
     Notes
     -----

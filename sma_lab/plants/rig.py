@@ -647,3 +647,62 @@ def identification_experiment(params: RigParams = DEFAULT_RIG, seed=0, I: float 
                      meta={"params": params, "seed": int(seed), "Ts": float(Ts * decimate), "I": float(I),
                            "criterion": "measured temperature >= A_f, then <= T_amb + cool_margin",
                            "A_f": A_f, "cool_margin": float(cool_margin), "rest_s": float(rest_s)})
+
+
+# Inputs held by hold_experiment, as fractions of the supply's u_max = I_max^2: heating and
+# cooling reversals inside the transformation bands, the kind the staircase's levels make.
+HOLD_FRACTIONS = (0.5, 0.62, 0.42, 0.58, 0.33, 0.52, 0.38, 0.66, 0.47, 0.0)
+
+
+def hold_experiment(params: RigParams = DEFAULT_RIG, seed=0, fractions=HOLD_FRACTIONS, hold_s: float = 20.0,
+                    Ts: float = 0.1) -> RigRecord:
+    """The identification run, then inputs held hold_s [s] each: partial loops the fit never saw.
+
+    The identification (identification_experiment's protocol) leaves the spring cold after one
+    major loop; then each input u = fraction * I_max^2 [A^2] is held for hold_s [s], long enough
+    for the thermocouple to catch up with the spring. A hysteresis model identified from the
+    major loop is judged here on the holds and reversals a staircase makes (notebook 06).
+
+    Parameters
+    ----------
+    params : RigParams
+        The rig.
+    seed : int
+        The rig's noise seed.
+    fractions : sequence of float
+        The held inputs as fractions of I_max^2, each in [0, 1].
+    hold_s : float
+        How long each is held [s], > 0.
+    Ts : float
+        Sampling period [s].
+
+    Returns
+    -------
+    RigRecord
+        The record with its truth; meta["holds_start"] is the index of the first held sample.
+    """
+    if not isinstance(params, RigParams):
+        raise ValueError(f"params must be a RigParams, got {type(params).__name__}")
+    fr = [check_number("fractions[]", f) for f in fractions]
+    if not fr or any(not 0.0 <= f <= 1.0 for f in fr):
+        raise ValueError(f"fractions must be a non-empty sequence of numbers in [0, 1], "
+                         f"got {list(fractions)!r}")
+    n = check_int("samples per hold", round(check_number("hold_s", hold_s, positive=True) / Ts), lo=1)
+    rig = Rig(params, seed=seed, Ts=Ts)
+    protocol = IdentificationProtocol(I=params.I_max, A_f=params.transformation_temperatures()["A_f"],
+                                      T_amb=params.T_amb)
+    run = run_identification(rig, protocol, truth=True)
+    rows, truth = [list(r) for r in run.rows], list(run.truth)
+    start = len(rows)
+    for f in fr:
+        I = params.I_max * math.sqrt(f)
+        for _ in range(n):
+            rows[-1][1] = I  # the current a row holds until the next one
+            r = rig.step(I * I)
+            st = rig.true_state()
+            rows.append([r.t, 0.0, r.T_meas, r.length_m, r.y_meas])
+            truth.append((st.T, st.xi, st.k))
+    cols, tr = np.array(rows).T, np.array(truth).T
+    return RigRecord(*cols, truth={"T_degC": tr[0], "xi": tr[1], "k_N_per_m": tr[2]},
+                     meta={"params": params, "seed": int(seed), "Ts": float(Ts), "I": float(params.I_max),
+                           "holds_start": start, "fractions": fr, "hold_s": float(hold_s)})

@@ -32,7 +32,8 @@ def reproduce_section(out_dir, quick: bool) -> dict:
     Returns
     -------
     dict
-        {"rig": {model: metrics and params}, "flexinol": {...}}.
+        {"rig": {model: metrics and params}, "rig_controller_model": the pipeline's fit (rmse, fitted_against,
+        params, source), "flexinol": {...}}.
     """
     from pathlib import Path
 
@@ -49,7 +50,16 @@ def reproduce_section(out_dir, quick: bool) -> dict:
     validate = {str(s): _m(fit_metrics(d["recovered"], f_flex.predict(d["T"])), f_flex.params)
                 for s, d in flex.items() if s != train}
     _figures(out_dir, T, y, fits, flex, f_flex, train)
+    from ..pipeline import identify_rig
+
+    # The rig's controllers use another fit of the same kind of run: the pipeline's, against the
+    # spring's temperature reconstructed by the thermal fit (Table 2 above fits against the
+    # thermocouple's readings, as the paper's authors did); reported beside it.
+    ctrl = identify_rig()
     return {"rig": {m: _m(f.metrics, f.params) for m, f in fits.items()},
+            "rig_controller_model": {"rmse": float(ctrl.sgpi_rmse), "fitted_against": ctrl.against,
+                                     "params": {k: float(v) for k, v in vars(ctrl.preset.hysteresis).items()},
+                                     "source": ctrl.preset.source},
             "flexinol": {"train_MPa": train, "sgpi": {"train": _m(f_flex.metrics, f_flex.params),
                                                       "validate": validate}}}
 

@@ -62,6 +62,11 @@ def _identification(res) -> str:
         kit = ident.get("rig", {}).get(model, {})
         for k in ("rmse", "aae", "mrde_pct"):
             rows.append((f"{model.upper()} {k}", P.TABLE2[model][k], kit.get(k), REASONS["table2"]))
+    ctrl = ident.get("rig_controller_model")
+    if ctrl:
+        rows.append(("SGPI rmse, the rig controllers' model", P.TABLE2["sgpi"]["rmse"], ctrl.get("rmse"),
+                     "fitted against the spring's temperature reconstructed by the thermal fit, not the "
+                     "lagging thermocouple (sma_lab.pipeline.identify_rig)"))
     out = _table(("Table 2", "paper", "kit (rig)", "reason"), rows)
     flex = ident.get("flexinol")
     if flex:

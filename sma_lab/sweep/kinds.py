@@ -232,7 +232,7 @@ for _k in (
          "process noise std of the disturbance per step [N/m (output) or degC (input)]", _is_mpc),
     Knob("drive", _UNSET, _opt(_choice("current", "next", "sensor")), "method",
          "temperature driving the model's operators: T(k), T(k+1) or the sensor's T_tc(k+1) "
-         "(unset: the pipeline's, 'current' in paper mode, 'sensor' on a rig)", _is_mpc),
+         "(unset: the pipeline's, 'current' in paper mode, 'next' on a rig)", _is_mpc),
     Knob("eps", 1e-3, _eps, "method", "SGPI smoothing of the controller's model [-]", _has_model),
     Knob("Kp", _UNSET, _opt(_num()), "method", "PID gain [A^2 per N/m] (unset: tuned on the plant)", _is_pid),
     Knob("Ti", _UNSET, _opt(_num(positive=True)), "method", "PID integral time [s] (unset: tuned)", _is_pid),
