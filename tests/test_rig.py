@@ -335,8 +335,8 @@ def test_hold_experiment_continues_the_identification_run_with_its_holds_and_the
 
 
 @pytest.mark.parametrize("kw, name", [
-    ({"fractions": (0.5, 1.2)}, "fractions"), ({"fractions": ()}, "fractions"), ({"hold_s": 0.0}, "hold_s"),
-    ({"params": "rig"}, "params")])
+    ({"fractions": (0.5, 1.2)}, "fractions"), ({"fractions": ()}, "fractions"),
+    ({"fractions": 0.5}, "fractions"), ({"hold_s": 0.0}, "hold_s"), ({"params": "rig"}, "params")])
 def test_hold_experiment_rejects_bad_arguments(kw, name):
     with pytest.raises(ValueError, match=name):
         hold_experiment(**kw)

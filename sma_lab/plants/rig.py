@@ -683,6 +683,8 @@ def hold_experiment(params: RigParams = DEFAULT_RIG, seed=0, fractions=HOLD_FRAC
     """
     if not isinstance(params, RigParams):
         raise ValueError(f"params must be a RigParams, got {type(params).__name__}")
+    if isinstance(fractions, (str, bytes)) or not hasattr(fractions, "__iter__"):
+        raise ValueError(f"fractions must be a sequence of numbers in [0, 1], got {fractions!r}")
     fr = [check_number("fractions[]", f) for f in fractions]
     if not fr or any(not 0.0 <= f <= 1.0 for f in fr):
         raise ValueError(f"fractions must be a non-empty sequence of numbers in [0, 1], "

@@ -37,6 +37,7 @@ def reproduce_section(out_dir, quick: bool) -> dict:
     """
     from pathlib import Path
 
+    from ..pipeline import identify_rig
 
     out_dir = Path(out_dir)
     opts = PSOOptions(n_particles=20, iters=40) if quick else PSOOptions()
@@ -50,8 +51,6 @@ def reproduce_section(out_dir, quick: bool) -> dict:
     validate = {str(s): _m(fit_metrics(d["recovered"], f_flex.predict(d["T"])), f_flex.params)
                 for s, d in flex.items() if s != train}
     _figures(out_dir, T, y, fits, flex, f_flex, train)
-    from ..pipeline import identify_rig
-
     # The rig's controllers use another fit of the same kind of run: the pipeline's, against the
     # spring's temperature reconstructed by the thermal fit (Table 2 above fits against the
     # thermocouple's readings, as the paper's authors did); reported beside it.
