@@ -602,7 +602,8 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
     dict
         {"records": {name: LoopRecord} of the first seed, "metrics": {name: steps_summary, the mean
         over seeds, with rmse_ci95 [N/m], seeds and rmse_seeds}, "pid_tuning", "tuning_source",
-        "seeds", "records_by_seed"; with the Oracle also metrics["Oracle"], "oracle" (its
+        "seeds", "records_by_seed", "mpc_settings" (the EKF-MPC's settings as it ran, bounds
+        resolved); with the Oracle also metrics["Oracle"], "oracle" (its
         settings, seeds, evaluations, wall time) and "oracle_gap" {name: controller minus Oracle
         average RMSE [N/m] over the Oracle's seeds, with its t interval}}.
     """
@@ -629,6 +630,8 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
     out = {"records": by_seed[0], "records_by_seed": by_seed, "pid_tuning": tun, "tuning_source": source,
            "seeds": [None] if seeds is None else [int(s) for s in seeds],
            "metrics": {n: _aggregate([m[n] for m in per_seed_metrics]) for n in ctrls}}
+    if "EKF-MPC" in ctrls:  # what the EKF-MPC ran with (defaults, the stored tuning's knobs, bounds)
+        out["mpc_settings"] = dict(ctrls["EKF-MPC"].settings.__dict__)
     if oracle is not None:
         from .control.oracle import oracle_run
         from .sweep import _t_interval

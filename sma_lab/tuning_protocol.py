@@ -20,7 +20,9 @@ What `sma-lab tune` runs and what sma_lab.pipeline and `sma-lab reproduce` read 
   on the plant's relay experiment). Coarse grid (the product of the axes), then, while the best
   point lies on the edge of what was tried along an axis (and not on a hard bound), two more
   values beyond it along that axis (each extension reported), then a refinement: the
-  geometric midpoints on either side of the best along every axis.
+  geometric midpoints on either side of the best along every axis. The EKF-MPC's structures
+  (``MPC_STRUCTURES``: its cost without and with the tail after the horizon) are each searched
+  so, and the better kept (each one's search stored under "structures").
 - **Runs** go through sma_lab.sweep.tuning_table (a dask LocalCluster with --workers N, or serial;
   common random numbers across settings).
 - **Stored** as strict JSON in sma_lab/data/tuning/<plant>.json with the command that
@@ -124,6 +126,13 @@ def pi_start(setup) -> dict:
 MPC_AXES = (
     {"R": (math.sqrt(10.0), 1, 2)},
 )
+# The EKF-MPC's structures, each searched over MPC_AXES, the best kept: the cost without and with
+# its tail after the horizon (MPCSettings.tail_tau, in thermal time constants; 3 covers 95 % of
+# the transient). The tail prices how long the held input takes to reach the reference, which a
+# 1.5 s horizon cannot see from below a transformation band, but it prices it with the model's
+# long-run prediction, so it helps where that prediction is good and can hurt where it is not
+# (docs/control_scores.md): a choice per plant, made by the same search for every plant.
+MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0})
 
 
 def spaces(setup, quick: bool = False) -> dict:
@@ -414,9 +423,23 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     try:
         for c in controllers:
             tc = time.perf_counter()
-            log(f"tuning {c} on {plant} ({', '.join(sp[c])})")
-            res = search(c, sp[c], fixed, seeds, score, run_kwargs, refine=not quick, log=log,
-                         cache=None if cache is None else Path(cache) / plant / c)
+            res = None
+            structures = MPC_STRUCTURES if c == "EKF-MPC" else ({},)
+            tried = []
+            for st in structures:
+                what = ", ".join(f"{k} = {v:g}" for k, v in st.items())
+                log(f"tuning {c} on {plant} ({', '.join(sp[c])}{'; ' + what if what else ''})")
+                r = search(c, sp[c], {**fixed, **st}, seeds, score, run_kwargs, refine=not quick, log=log,
+                           cache=None if cache is None else Path(cache) / plant / c)
+                r["chosen"] = {**st, **r["chosen"]}
+                if st:
+                    tried.append({"structure": st, "chosen": r["chosen"], "score": r["score"],
+                                  "score_ci95": r["score_ci95"], "points": r["points"],
+                                  "on_edge": r["on_edge"]})
+                if res is None or r["score"] < res["score"]:
+                    res = r
+            if tried:
+                res["structures"] = tried
             res["wall_s"] = round(time.perf_counter() - tc, 1)
             res["versions"] = sweep.versions()
             log(f"  {c}: chosen {res['chosen']} score {res['score']:.4g} ({res['wall_s']} s)")

@@ -179,6 +179,8 @@ def test_control_panel_reruns_when_a_widget_moves():
     assert panel.updates == n + 1
     assert panel.data["settings"].R == 5.0
     assert not np.allclose(panel.data["records"]["EKF-MPC"].u, before)  # heavier R, other inputs
+    panel.controls["tail_tau"].value = 3.0
+    assert panel.updates == n + 2 and panel.data["settings"].tail_tau == 3.0
     with pytest.raises(ValueError, match="plant"):
         tracking_data(plant="lab")
     # Nc > Np is refused visibly (a message in the data and the figure), not clipped

@@ -154,7 +154,8 @@ def test_ekfmpc_switches_and_refusals():
 def test_sweep_knob_defaults_are_the_pipelines():
     s = pipeline.MPC_SETTINGS
     d = sweep.MPC_KNOB_DEFAULTS
-    assert (d["Np"], d["Nc"], d["Q"], d["R"]) == (s.Np, s.Nc, s.Q, s.R) and s.weights == "normalised"
+    assert (d["Np"], d["Nc"], d["Q"], d["R"], d["tail_tau"]) == (s.Np, s.Nc, s.Q, s.R, s.tail_tau)
+    assert s.weights == "normalised"
     assert d["disturbance"] == pipeline.MPC_DISTURBANCE and d["q_d"] == pipeline.MPC_Q_D
 
 

@@ -121,9 +121,16 @@ def test_stored_tunings_hold_their_command_grid_and_an_interior_choice(path):
         assert r["command"].startswith("sma-lab tune")
         assert r["on_edge"] == [], f"{name}: chosen point on the edge of {r['on_edge']}"
         for k, v in r["chosen"].items():
+            if k not in r["points"][0]:  # a structure's fixed knob (the MPC's tail), not searched along
+                continue
             tried = sorted({p[k] for p in r["points"]})
             assert tried[0] < v < tried[-1], (name, k)
         assert min(p["score_mean"] for p in r["points"]) == pytest.approx(r["score"])
+        if name == "EKF-MPC":  # every structure searched, the best one kept
+            assert [st["structure"] for st in r["structures"]] == list(tp.MPC_STRUCTURES)
+            best = min(r["structures"], key=lambda st: st["score"])
+            assert best["chosen"] == r["chosen"] and best["score"] == pytest.approx(r["score"])
+            assert all(st["on_edge"] == [] for st in r["structures"])
     assert tp.load_stored(path.stem)["path"].endswith(f"data/tuning/{path.name}")
 
 

@@ -7,7 +7,9 @@ SGPI model (sma_lab.models.statespace.StateSpaceModel.casadi().F, not a copy of 
     min  sum_{i=1..Np} Q (y(k+i) - y_ref)^2 + sum_{i=0..Nc-1} R du(k+i)^2
     s.t. du_min <= du <= du_max,  u_min <= u <= u_max,  y_min <= y(k+i) <= y_max  (i = 2..Np)
 
-(the output bounds soft by default: MPCSettings.soft_output).
+(the output bounds soft by default: MPCSettings.soft_output), plus two optional terms on the
+plan's final, held input: the error of the steady output it leads to (MPCSettings.Q_terminal)
+and the tracking error along the transient to it after the horizon (MPCSettings.tail_tau).
 
 The output bound starts at i = 2 because u(k) reaches the stiffness only two samples later
 (u -> T(k+1) -> w(k+2)): y(k+1) is already decided, and constraining it could make the problem
@@ -85,6 +87,17 @@ class MPCSettings:
         has crossed the loop's dead zone, which can take longer than Np; without a terminal
         term the plan sees no gain, holds, and leaves a small steady error that a PI would
         integrate away.
+    tail_tau : float
+        Length of the cost's tail beyond the horizon [thermal time constants of the model,
+        tau = Ts / (1 - a_c)] (default 0: no tail). The tracking error of the transient that the
+        plan's final, held input leads to after the horizon, at TAIL_POINTS times spaced
+        geometrically up to tail_tau x tau, each weighted Q x the samples it stands for, so the
+        tail adds a quadrature of the same stage cost over that time (needs the augmented
+        model's ``casadi().y_tail``: the temperature in closed form, one play step). Why: a
+        spring far below its transformation band does not stiffen within Np for any input,
+        so a horizon that short sees no gain in heating faster, and the steady-state term
+        alone picks the held input that ends at the reference, reached as slowly as that
+        input heats; the tail prices the time to get there.
     u_min, u_max : float or None
         Input bounds [A^2]; None (default): the plant's supply range (PlantLimits.u_min, u_max),
         [0, 1] for the paper's 1 A supply that can only heat.
@@ -134,6 +147,7 @@ class MPCSettings:
     y_span: float | None = None
     u_span: float | None = None
     Q_terminal: float = 0.0
+    tail_tau: float = 0.0
     u_min: float | None = None
     u_max: float | None = None
     du_min: float | None = None
@@ -173,6 +187,8 @@ class MPCSettings:
         check_choice("MPCSettings.weights", self.weights, self.WEIGHTS)
         object.__setattr__(self, "Q_terminal", check_number("MPCSettings.Q_terminal", self.Q_terminal,
                                                             nonneg=True))
+        object.__setattr__(self, "tail_tau", check_number("MPCSettings.tail_tau", self.tail_tau,
+                                                          nonneg=True))
         for name in ("y_span", "u_span"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, check_number(f"MPCSettings.{name}", getattr(self, name),
@@ -248,6 +264,34 @@ class MPCSettings:
         return out
 
 
+TAIL_POINTS = 4  # the tail's quadrature points (MPCSettings.tail_tau)
+
+
+def tail_points(tail_tau: float, a_c: float, n: int = TAIL_POINTS) -> list:
+    """The tail's quadrature: (m_j [samples after the horizon], weight_j [samples]) for j = 1..n.
+
+    m_j = M^(j/n), M = tail_tau / (1 - a_c) (tail_tau thermal time constants), dense where the
+    transient moves fast; weight_j = m_j - m_(j-1) (m_0 = 0), so the weights add up to M samples.
+
+    Parameters
+    ----------
+    tail_tau : float
+        The tail's length [thermal time constants] (> 0).
+    a_c : float
+        The thermal model's pole (0 < a_c < 1).
+    n : int
+        Points.
+
+    Returns
+    -------
+    list of tuple
+        [(m_j, weight_j), ...].
+    """
+    M = max(tail_tau / (1.0 - a_c), 1.0)
+    ms = [M ** (j / n) for j in range(1, n + 1)]
+    return [(m, m - (ms[j - 1] if j else 0.0)) for j, m in enumerate(ms)]
+
+
 @dataclass
 class MPCStep:
     """One controller call: the input u [A^2] to apply now and what the solver did.
@@ -313,6 +357,13 @@ class MPCProblem:
             y_ss = getattr(cm, "y_ss", None)
             y_end = y_ss(x, u_cum[Nc - 1]) if y_ss is not None else y_plan[-1]
             res.append(q_f * (y_end - y_ref))
+        if s.tail_tau > 0:
+            y_tail = getattr(cm, "y_tail", None)
+            if y_tail is None:
+                raise ValueError("MPCSettings.tail_tau > 0 needs a model with casadi().y_tail (the "
+                                 "offset-free EKF-MPC's AugmentedModel)")
+            for m, weight in tail_points(s.tail_tau, model.thermal.a_c):
+                res.append(q * math.sqrt(weight) * (y_tail(x, u_cum[Nc - 1], m) - y_ref))
         if s.soft_output:
             res.append(math.sqrt(s.slack_weight) * sigma)
         res = ca.vertcat(*res)
@@ -493,7 +544,10 @@ def build_ipopt(problem: MPCProblem, s: MPCSettings, warm: bool = True):
     """The IPOPT solver of the MPC's NLP (built once; parameters enter at call time).
 
     warm=True: start from the given primal and dual point with a small barrier parameter (the
-    shifted previous solution is close to the new optimum); warm=False: IPOPT's defaults.
+    shifted previous solution is close to the new optimum); warm=False: IPOPT's defaults without
+    second-order corrections (the retry of a failed warm solve: where the optimum sits at the kink
+    of an operator that starts to move, the corrections can cycle to the iteration limit, where the
+    plain line search converges).
     """
     ca = problem.ca
     nlp = {"x": problem.z, "p": problem.p, "f": problem.cost, "g": problem.g}
@@ -501,5 +555,7 @@ def build_ipopt(problem: MPCProblem, s: MPCSettings, warm: bool = True):
     if warm:
         ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                       "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-3, "mu_strategy": "adaptive"})
+    else:
+        ipopt["max_soc"] = 0
     opts = {"expand": True, "print_time": False, "error_on_fail": False, "ipopt": ipopt}
     return ca.nlpsol("mpc_warm" if warm else "mpc_cold", "ipopt", nlp, opts)

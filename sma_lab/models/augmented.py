@@ -135,13 +135,21 @@ class AugmentedModel(StateSpaceModel):
                 parts.append(x[i])
         return ops.cat(*parts)
 
-    def _steady_output_expr(self, x, u, ops):
+    def _steady_output_expr(self, x, u, ops, m=None):
         """The stiffness after the transient of holding u from x: the temperature settles at
         T_ss = (b_c u + c_c + d_T) / (1 - a_c) (so does the sensor's), and the play operators,
-        which remember only the extremes of a monotone approach, take one step there."""
+        which remember only the extremes of a monotone approach, take one step there.
+
+        With m (samples, >= 0): the stiffness m samples into that transient instead. The
+        first-order thermal equation gives the temperature in closed form,
+        T(m) = T_ss + a_c^m (T - T_ss), a monotone approach, so one play step at T(m) from the
+        operators' state now is the operators' state then (the transient's tail of the MPC's
+        cost, MPCSettings.tail_tau)."""
         th = self.thermal
         d_T = x[self.i_dT] if self.i_dT is not None else 0.0
         T_ss = (th.b_c * u + th.c_c + d_T) / (1.0 - th.a_c)
+        if m is not None:
+            T_ss = T_ss + th.a_c ** m * (x[0] - T_ss)
         gf, gl = hy.envelopes(list(self.theta), T_ss, ops)
         w_ss = hy.play_step(gf, gl, ops.arr(self.r), x[1:self.n_base], self.eps, ops)
         y = 0.0
@@ -293,7 +301,8 @@ class AugmentedModel(StateSpaceModel):
         Returns
         -------
         types.SimpleNamespace
-            CasADi Functions F(x, u) (= step), y(x), y_ss(x, u) (steady_output), h(x),
+            CasADi Functions F(x, u) (= step), y(x), y_ss(x, u) (steady_output), y_tail(x, u, m)
+            (the output m samples into that transient), h(x),
             jac_f(x, u), and nx.
         """
         if self._cas is None:
@@ -303,12 +312,15 @@ class AugmentedModel(StateSpaceModel):
                                   cat=ca.vertcat, arr=ca.DM)
             x = ca.SX.sym("x", self.nx)
             u = ca.SX.sym("u")
+            m = ca.SX.sym("m")
             x_next = self._step_expr(x, u, ops)
             z = ca.mtimes(ca.DM(self.H), x)
             self._cas = SimpleNamespace(
                 F=ca.Function("F", [x, u], [x_next], ["x", "u"], ["x_next"]),
                 y=ca.Function("y", [x], [z[1]], ["x"], ["y"]),
                 y_ss=ca.Function("y_ss", [x, u], [self._steady_output_expr(x, u, ops)], ["x", "u"], ["y_ss"]),
+                y_tail=ca.Function("y_tail", [x, u, m], [self._steady_output_expr(x, u, ops, m)],
+                                   ["x", "u", "m"], ["y_m"]),
                 h=ca.Function("h", [x], [z], ["x"], ["z"]),
                 jac_f=ca.Function("jac_f", [x, u], [ca.jacobian(x_next, x)], ["x", "u"], ["F"]),
                 nx=self.nx)

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.mpc import MPCSettings
 from ..metrics import DEFAULT_BAND, DEFAULT_SMOOTH_S
 from ..pipeline import compare, control_table, oracle_budget, oracle_rows, paper_setup, rig_setup
 from ..viz.control import save_figure12
@@ -65,12 +64,12 @@ def reproduce_section(out_dir, quick: bool) -> dict:
                        "wall_s": {n: round(r.wall_s, 3) for n, r in res["records"].items()},
                        "section_wall_s": round(time.perf_counter() - t0, 1),
                        "oracle": oracle_rows(res),
+                       "mpc_settings": res["mpc_settings"],
                        **{k: float(v) for k, v in setup.extra.items()}}
         scenarios[mode] = scenario
         save_figure12(res["records"], out_dir / f"control_figure12_{mode}.png", f"{mode} plant")
     ms = np.concatenate(solve)
     paper_scn = scenarios["paper"]
-    settings = MPCSettings().resolved(paper_setup().limits)
     return {**result,
             "seeds": n_seeds,
             "oracle": {"seeds": min(o_seeds, n_seeds), "settings": dict(o_settings.__dict__),
@@ -82,5 +81,5 @@ def reproduce_section(out_dir, quick: bool) -> dict:
             "mpc_failures": failures,
             "scenario": {"levels": list(paper_scn.levels), "step_s": paper_scn.step_s, "Ts": paper_scn.Ts},
             "metrics": {"band": DEFAULT_BAND, "smooth_s": DEFAULT_SMOOTH_S, "signal": "true stiffness"},
-            "mpc_settings": {k: v for k, v in settings.__dict__.items()},
+            "mpc_settings": extra["paper"]["mpc_settings"],  # paper mode's; each mode's in details
             "details": extra}

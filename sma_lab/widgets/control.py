@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from .. import pipeline as pl
 from .._checks import check_choice
-from ..control.mpc import MPCSettings
 from ..control.pid import StiffnessPID
 from ..control.tuning import ziegler_nichols
 from ..loop import Scenario, run, solve_time_stats
@@ -89,7 +88,7 @@ def panel_pi(plant: str, seed: int = 0):
 
 def tracking_data(Np: int = 15, Nc: int = 3, Q: float = 1.0, R: float = 0.05, disturbance: str = "output",
                   q_d: float = 0.2, plant: str = "paper", step_s: float = 8.0, seed: int = 0,
-                  solver: str = "rti", with_pid: bool = True) -> dict:
+                  solver: str = "rti", with_pid: bool = True, tail_tau: float = 0.0) -> dict:
     """EKF-MPC (and the ZN-PI) on a short staircase 80 -> 110 -> 140 -> 100 N/m (scaled into the
     plant's identified range).
 
@@ -114,6 +113,9 @@ def tracking_data(Np: int = 15, Nc: int = 3, Q: float = 1.0, R: float = 0.05, di
         'rti' (default, fast) or 'ipopt'.
     with_pid : bool
         Also run the PI.
+    tail_tau : float
+        The cost's tail after the horizon [thermal time constants] (0: none;
+        sma_lab.control.mpc.MPCSettings.tail_tau).
 
     Returns
     -------
@@ -124,7 +126,9 @@ def tracking_data(Np: int = 15, Nc: int = 3, Q: float = 1.0, R: float = 0.05, di
     check_choice("plant", plant, PLANTS)
     check_choice("disturbance", disturbance, DISTURBANCE_CHOICES)
     try:
-        settings = MPCSettings(Np=int(Np), Nc=int(Nc), Q=float(Q), R=float(R), weights="normalised")
+        # the pipeline's settings (terminal term, increment bounds) with the panel's knobs
+        settings = pl.MPC_SETTINGS.with_(Np=int(Np), Nc=int(Nc), Q=float(Q), R=float(R),
+                                         tail_tau=float(tail_tau))
     except ValueError as exc:
         return {"error": str(exc), "plant": plant}
     setup = panel_setup(plant, seed)
@@ -166,7 +170,8 @@ def draw_tracking(fig, d: dict) -> None:
 
 
 def control_panel(**initial) -> Panel:
-    """Widgets: Np, Nc, normalised Q and R (log sliders), disturbance model and its noise, plant.
+    """Widgets: Np, Nc, normalised Q and R (log sliders), the cost's tail, disturbance model and its
+    noise, plant.
 
     Parameters
     ----------
@@ -180,13 +185,15 @@ def control_panel(**initial) -> Panel:
     """
     import ipywidgets as w
 
-    v = {"Np": 15, "Nc": 3, "Q": 1.0, "R": 0.05, "disturbance": "output", "q_d": 0.2, "plant": "paper",
-         **initial}
+    v = {"Np": 15, "Nc": 3, "Q": 1.0, "R": 0.05, "tail_tau": 0.0, "disturbance": "output", "q_d": 0.2,
+         "plant": "paper", **initial}
     controls = {
         "Np": w.IntSlider(value=v["Np"], min=2, max=30, description="Np", continuous_update=False),
         "Nc": w.IntSlider(value=v["Nc"], min=1, max=15, description="Nc", continuous_update=False),
         "Q": w.FloatLogSlider(value=v["Q"], min=-2, max=2, description="Q (norm.)", continuous_update=False),
         "R": w.FloatLogSlider(value=v["R"], min=-4, max=1, description="R (norm.)", continuous_update=False),
+        "tail_tau": w.FloatSlider(value=v["tail_tau"], min=0.0, max=6.0, step=0.5, description="tail [tau]",
+                                  continuous_update=False),
         "disturbance": w.Dropdown(options=list(DISTURBANCE_CHOICES), value=v["disturbance"],
                                   description="disturbance"),
         "q_d": w.FloatLogSlider(value=v["q_d"], min=-3, max=0.5, description="q_d [N/m]",

@@ -1,0 +1,56 @@
+"""The MPC cost's tail (MPCSettings.tail_tau): the transient of the held input after the horizon,
+in closed form, priced with the stage cost."""
+
+import numpy as np
+import pytest
+
+from sma_lab.control.mpc import MPC, MPCSettings, tail_points
+from sma_lab.models.augmented import AugmentedModel
+from sma_lab.models.statespace import StateSpaceModel
+from sma_lab.params import PAPER
+from sma_lab.plants.base import PlantLimits
+
+LIMITS = PlantLimits(u_max=1.0).with_output_range(80.6, 153.3)
+SETTINGS = MPCSettings(Np=15, Nc=3, Q=1.0, R=0.05, weights="normalised", Q_terminal=3.0, du_max_frac=1.0)
+
+
+def test_tail_points_are_a_quadrature_of_the_whole_tail():
+    a_c = PAPER.thermal.a_c
+    pts = tail_points(3.0, a_c)
+    ms = [m for m, _ in pts]
+    assert ms == sorted(ms) and len(set(ms)) == len(ms)
+    assert ms[-1] == pytest.approx(3.0 / (1.0 - a_c))  # three thermal time constants
+    assert sum(w for _, w in pts) == pytest.approx(ms[-1])  # the weights add up to the tail's samples
+    assert all(w > 0 for _, w in pts)
+
+
+def test_tail_output_runs_from_now_to_the_steady_output():
+    m = AugmentedModel(PAPER, "output", 0.0, "current")
+    cm = m.casadi()
+    x = m.initial_state()
+    x[m.i_dy] = 0.4
+    ys = [float(cm.y_tail(x, 0.6, k)) for k in (0.0, 5.0, 20.0, 60.0, 2000.0)]
+    # m = 0: one play step at the temperature now (a cold, virgin spring: its stiffness now)
+    assert ys[0] == pytest.approx(m.output(x), abs=0.05)
+    assert ys[-1] == pytest.approx(float(cm.y_ss(x, 0.6)), abs=1e-6)
+    assert np.all(np.diff(ys) > 0)  # heating: the stiffness rises along the approach
+
+
+def test_tail_prices_the_time_to_cross_the_dead_zone():
+    """From a cold spring, 1.5 s of horizon sees no stiffening for any input: without the tail the
+    terminal term picks the held input that ends at the reference, heating at a quarter of the
+    supply; the tail sees that full power gets there sooner."""
+    m = AugmentedModel(PAPER, "output", 0.0, "current")
+    x = m.initial_state()
+    without = MPC(m, SETTINGS, LIMITS).solve(x, 0.0, 100.0)
+    with_tail = MPC(m, SETTINGS.with_(tail_tau=3.0), LIMITS).solve(x, 0.0, 100.0)
+    assert without.success and with_tail.success
+    assert without.u < 0.5
+    assert with_tail.u > 0.9
+
+
+def test_tail_needs_the_augmented_model_and_a_nonnegative_length():
+    with pytest.raises(ValueError, match="tail_tau"):
+        MPCSettings(tail_tau=-1.0)
+    with pytest.raises(ValueError, match="y_tail"):
+        MPC(StateSpaceModel(PAPER), SETTINGS.with_(tail_tau=3.0), LIMITS)
