@@ -144,7 +144,8 @@ class AugmentedModel(StateSpaceModel):
         first-order thermal equation gives the temperature in closed form,
         T(m) = T_ss + a_c^m (T - T_ss), a monotone approach, so one play step at T(m) from the
         operators' state now is the operators' state then (the transient's tail of the MPC's
-        cost, MPCSettings.tail_tau)."""
+        cost, MPCSettings.tail_tau). With drive='sensor' the spring's temperature stands in for
+        the junction's, which follows it within the sensor's lag."""
         th = self.thermal
         d_T = x[self.i_dT] if self.i_dT is not None else 0.0
         T_ss = (th.b_c * u + th.c_c + d_T) / (1.0 - th.a_c)
