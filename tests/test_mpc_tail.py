@@ -54,3 +54,37 @@ def test_tail_needs_the_augmented_model_and_a_nonnegative_length():
         MPCSettings(tail_tau=-1.0)
     with pytest.raises(ValueError, match="y_tail"):
         MPC(StateSpaceModel(PAPER), SETTINGS.with_(tail_tau=3.0), LIMITS)
+
+
+# The slow sensor's EKF-MPC (stored tuning: tail_tau = 3) on Table 5 seed 2, 160.2 s: the input has
+# just reached 0 on the 138.8 -> 111.0 N/m step and the optimum sits where an operator starts to move.
+KINK_STATE = [72.77000219335433, 3.3314015447024286, 3.058238314346885, 2.6430828104990973,
+              2.2279055414104496, 1.8127309219294678, 1.3975622476885339, 0.9823995656598956,
+              0.5672422054317262, 0.15208937347737883, -0.18228190966132607, 0.0001821625037373118,
+              74.47962248864286, 4.17129096790858]
+
+
+def test_cold_retry_converges_where_second_order_corrections_cycle():
+    import casadi as ca
+
+    from sma_lab import pipeline as pl
+    from sma_lab.control.mpc import build_ipopt
+    from sma_lab.plants.rig import shipped_rig
+
+    setup = pl.rig_setup(shipped_rig("slow_sensor"))
+    mpc = pl.tuned_controllers(setup, pl.stored_tuning(setup))[0]["EKF-MPC"].mpc
+    pb, s = mpc.problem, mpc.settings
+    assert s.tail_tau == 3.0
+    args = dict(x0=np.zeros(pb.nz), p=np.r_[KINK_STATE, 0.00024347103537003534, 110.96], lbx=pb.lbx,
+                ubx=pb.ubx, lbg=pb.lbg, ubg=pb.ubg)
+    # IPOPT's defaults (second-order corrections on) cycle to the iteration limit here ...
+    nlp = {"x": pb.z, "p": pb.p, "f": pb.cost, "g": pb.g}
+    default = ca.nlpsol("d", "ipopt", nlp, {"expand": True, "print_time": False, "error_on_fail": False,
+                                            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": s.max_iter,
+                                                      "tol": s.tol}})
+    default(**args)
+    assert default.stats()["return_status"] == "Maximum_Iterations_Exceeded"
+    # ... the cold retry (without them) converges
+    cold = build_ipopt(pb, s, warm=False)
+    cold(**args)
+    assert cold.stats()["success"], cold.stats()["return_status"]
