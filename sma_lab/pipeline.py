@@ -760,7 +760,8 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
     dict
         {"levels", "controllers" (the control schema, the Oracle included), "mpc_failures" (the
         EKF-MPC's failed solves over all seeds), "mpc_solve_ms", "identification", "scenario",
-        "pid", "seeds", "tuning", "oracle"}.
+        "pid", "seeds", "tuning", "mpc_settings" (the EKF-MPC's settings as it ran: the stored
+        tuning's R and tail), "oracle"}.
     """
     from ._checks import check_int
 
@@ -782,4 +783,5 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
             "identification": {**ident.to_dict(), "thermal_source": params.thermal_source},
             "scenario": {"step_s": scenario.step_s, "Ts": scenario.Ts, "seed": seed, "quick": bool(quick)},
             "pid": {"Ku": tun.Ku, "Pu_s": tun.Pu, "Kp": tun.gains.Kp, "Ti_s": tun.gains.Ti},
-            "seeds": seeds, "tuning": res["tuning_source"], "oracle": oracle_rows(res)}
+            "seeds": seeds, "tuning": res["tuning_source"], "mpc_settings": res["mpc_settings"],
+            "oracle": oracle_rows(res)}

@@ -217,6 +217,8 @@ def test_reproduce_section_writes_the_contract_keys_and_figures(tmp_path):
             assert set(c["average"]) == {"overshoot_pct", "settling_s", "rmse", "steady_error", "input_tv",
                                          "limit_cycle_pp"}
         assert (tmp_path / f"control_figure12_{mode}.png").stat().st_size > 0
+        # the settings the EKF-MPC ran with (the stored tuning's move weight), not MPCSettings' class defaults
+        assert res["details"][mode]["mpc_settings"]["weights"] == "normalised"
     import json
 
     json.dumps(res, allow_nan=False)  # strict JSON

@@ -147,6 +147,8 @@ def test_compare_uses_the_stored_tuning_and_reports_seeds_intervals_and_the_orac
                      oracle_seeds=1)
     assert "paper.json" in res["tuning_source"] and "sma-lab tune" in res["tuning_source"]
     assert res["pid_tuning"].gains.Kp == doc["controllers"]["PID"]["chosen"]["Kp"]
+    ch = doc["controllers"]["EKF-MPC"]["chosen"]  # the EKF-MPC ran with the stored knobs, reported so
+    assert res["mpc_settings"]["R"] == ch["R"] and res["mpc_settings"]["tail_tau"] == ch["tail_tau"]
     table = pl.control_table(res["metrics"])
     assert set(table) == {"EKF-MPC", "PID", "Feedforward", "Oracle"}
     keys = {"from", "to", "overshoot_pct", "settling_s", "rmse", "steady_error", "input_tv", "limit_cycle_pp"}
