@@ -622,6 +622,22 @@ def identification_experiment(params: RigParams = DEFAULT_RIG, seed=0, I: float 
     serial bench runs (sma_lab.plants.bench.identify_bench); here it is given the rig's A_f (under
     its load) and its ambient T_amb, and records the rig's hidden state as well.
     """
+    pr = _identification_protocol(params, I, t_max, rest_s, cool_margin, decimate)
+    run = run_identification(Rig(params, seed=seed, Ts=Ts), pr, truth=True)
+    rows, truth = run.rows, run.truth
+    cols = np.array(rows).T
+    tr = np.array(truth).T
+    return RigRecord(*cols, truth={"T_degC": tr[0], "xi": tr[1], "k_N_per_m": tr[2]},
+                     meta={"params": params, "seed": int(seed), "Ts": float(Ts * pr.decimate),
+                           "I": float(pr.I),
+                           "criterion": "measured temperature >= A_f, then <= T_amb + cool_margin",
+                           "A_f": pr.A_f, "cool_margin": float(pr.cool_margin), "rest_s": float(pr.rest_s)})
+
+
+def _identification_protocol(params: RigParams, I: float | None = None, t_max: float = 60.0,
+                             rest_s: float = 1.0, cool_margin: float = 1.0,
+                             decimate: int = 1) -> IdentificationProtocol:
+    """The identification protocol on a rig (identification_experiment's arguments), checked."""
     if not isinstance(params, RigParams):
         raise ValueError(f"params must be a RigParams, got {type(params).__name__}")
     I = params.I_max if I is None else check_number("I", I)
@@ -636,17 +652,8 @@ def identification_experiment(params: RigParams = DEFAULT_RIG, seed=0, I: float 
     if T_ss < A_f + 3 * params.tc_noise + 1.0:
         raise ValueError(f"I = {I:g} A heats the spring only to T_ss = {T_ss:.1f} degC, "
                          f"not past A_f = {A_f:.1f} degC")
-
-    protocol = IdentificationProtocol(I=I, A_f=A_f, T_amb=params.T_amb, rest_s=rest_s,
-                                      cool_margin=cool_margin, t_max=t_max, decimate=decimate)
-    run = run_identification(Rig(params, seed=seed, Ts=Ts), protocol, truth=True)
-    rows, truth = run.rows, run.truth
-    cols = np.array(rows).T
-    tr = np.array(truth).T
-    return RigRecord(*cols, truth={"T_degC": tr[0], "xi": tr[1], "k_N_per_m": tr[2]},
-                     meta={"params": params, "seed": int(seed), "Ts": float(Ts * decimate), "I": float(I),
-                           "criterion": "measured temperature >= A_f, then <= T_amb + cool_margin",
-                           "A_f": A_f, "cool_margin": float(cool_margin), "rest_s": float(rest_s)})
+    return IdentificationProtocol(I=I, A_f=A_f, T_amb=params.T_amb, rest_s=rest_s,
+                                  cool_margin=cool_margin, t_max=t_max, decimate=decimate)
 
 
 # Inputs held by hold_experiment, as fractions of the supply's u_max = I_max^2: heating and
@@ -681,8 +688,7 @@ def hold_experiment(params: RigParams = DEFAULT_RIG, seed=0, fractions=HOLD_FRAC
     RigRecord
         The record with its truth; meta["holds_start"] is the index of the first held sample.
     """
-    if not isinstance(params, RigParams):
-        raise ValueError(f"params must be a RigParams, got {type(params).__name__}")
+    protocol = _identification_protocol(params)  # identification_experiment's run, its defaults
     if isinstance(fractions, (str, bytes)) or not hasattr(fractions, "__iter__"):
         raise ValueError(f"fractions must be a sequence of numbers in [0, 1], got {fractions!r}")
     fr = [check_number("fractions[]", f) for f in fractions]
@@ -691,8 +697,6 @@ def hold_experiment(params: RigParams = DEFAULT_RIG, seed=0, fractions=HOLD_FRAC
                          f"got {list(fractions)!r}")
     n = check_int("samples per hold", round(check_number("hold_s", hold_s, positive=True) / Ts), lo=1)
     rig = Rig(params, seed=seed, Ts=Ts)
-    protocol = IdentificationProtocol(I=params.I_max, A_f=params.transformation_temperatures()["A_f"],
-                                      T_amb=params.T_amb)
     run = run_identification(rig, protocol, truth=True)
     rows, truth = [list(r) for r in run.rows], list(run.truth)
     start = len(rows)
