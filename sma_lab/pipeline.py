@@ -166,7 +166,8 @@ class Identification:
     preset: thermal + SGPI model at the control period; thermal_rmse [degC] and sgpi_rmse [N/m]:
     the fits' output errors on the identification record; output_range [N/m] of the model;
     record: the identification run (sma_lab.plants.rig.RigRecord); I_A: its heating current;
-    against: the temperature the SGPI was fitted against ('spring' or 'sensor', identify_rig).
+    against: the temperature the SGPI was fitted against ('spring' or 'sensor', identify_rig);
+    sgpi_fit: the SGPI's FitResult summary (seed kept, every restart's MSE, parameters on a bound).
     """
 
     preset: Preset
@@ -176,6 +177,7 @@ class Identification:
     record: object
     I_A: float
     against: str = "spring"
+    sgpi_fit: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """JSON-ready numbers (the "identification" of `sma-lab compare`)."""
@@ -184,7 +186,8 @@ class Identification:
                 "thermal": {"a_c": th.a_c, "b_c": th.b_c, "c_c": th.c_c, "Ts": th.Ts,
                             "time_constant_s": th.time_constant_zoh, "rmse_degC": self.thermal_rmse},
                 "sgpi": {"params": {k: float(v) for k, v in self.preset.hysteresis.__dict__.items()},
-                         "rmse_N_per_m": self.sgpi_rmse, "fitted_against": self.against},
+                         "rmse_N_per_m": self.sgpi_rmse, "fitted_against": self.against,
+                         **{k: v for k, v in self.sgpi_fit.items() if k in ("seed", "restarts", "on_bound")}},
                 "output_range_N_per_m": list(self.output_range)}
 
 
@@ -198,7 +201,8 @@ def identify_rig(params: RigParams = DEFAULT_RIG, seed: int = 0, Ts: float = 0.1
     params : RigParams
         The rig.
     seed : int
-        The rig's noise seed and the PSO's seed.
+        The rig's noise seed and the first PSO seed (identify.HEADLINE_RESTARTS swarm runs from
+        it, the best kept).
     Ts : float
         The control period the thermal model is resampled to [s].
     against : str
@@ -263,7 +267,7 @@ def _identify_rig(params: RigParams, seed: int, Ts: float, against: str) -> Iden
     rec = identification_experiment(params, seed=seed, Ts=IDENTIFICATION_TS)
     th = thermal.fit_output_error(rec.temperature_degC, rec.current_A**2, rec.Ts, sensor_lag_s=params.tc_lag)
     T_fit = spring_temperature(rec, th.params) if against == "spring" else rec.temperature_degC
-    hy = identify.fit(T_fit, rec.stiffness_N_per_m, "sgpi", seed=seed)
+    hy = identify.fit(T_fit, rec.stiffness_N_per_m, "sgpi", seed=seed, restarts=identify.HEADLINE_RESTARTS)
     which = "the default rig" if params == DEFAULT_RIG else "a custom RigParams"
     preset = Preset(thermal=thermal.resample(th.params, Ts), hysteresis=hy.params, n_ops=hy.n_ops,
                     eps=hy.eps, T0=float(rec.temperature_degC[0]),
@@ -271,8 +275,9 @@ def _identify_rig(params: RigParams, seed: int, Ts: float, against: str) -> Iden
                            f"seed={seed}, Ts={IDENTIFICATION_TS:g}); SGPI against the "
                            + ("spring's temperature reconstructed by the thermal fit" if against == "spring"
                               else "thermocouple's readings"))
+    d = hy.to_dict()
     return Identification(preset, th.rmse, hy.metrics["rmse"], output_range(preset, params.I_max ** 2), rec,
-                          float(rec.meta["I"]), against)
+                          float(rec.meta["I"]), against, {k: d[k] for k in ("seed", "restarts", "on_bound")})
 
 
 def rig_setup(params: RigParams = DEFAULT_RIG, seed: int = 0) -> Setup:
@@ -716,7 +721,7 @@ def oracle_budget(quick: bool) -> tuple:
     return OracleSettings(), ORACLE_SEEDS
 
 
-ORACLE_SEEDS = 3  # the Oracle's seeds in a full run (about a minute per seed and plant)
+ORACLE_SEEDS = 10  # the Oracle's seeds in a full run: every seed reproduce scores (~10 s per seed and plant)
 
 
 def oracle_rows(res: dict) -> dict:

@@ -21,8 +21,10 @@ What `sma-lab tune` runs and what sma_lab.pipeline and `sma-lab reproduce` read 
   point lies on the edge of what was tried along an axis (and not on a hard bound), two more
   values beyond it along that axis (each extension reported), then a refinement: the
   geometric midpoints on either side of the best along every axis. The EKF-MPC's structures
-  (``MPC_STRUCTURES``: its cost without and with the tail after the horizon) are each searched
-  so, and the better kept (each one's search stored under "structures").
+  (``MPC_STRUCTURES``: its cost without and with the tail after the horizon, the control horizon
+  Nc = 3 or the paper's 5) are each searched so; each one's chosen point is then run on four more
+  seeds (``CONFIRM_SEEDS``, ``confirm``) and the structure with the lowest mean score over all
+  eight kept (each one's search and confirmation stored under "structures").
 - **Runs** go through sma_lab.sweep.tuning_table (a dask LocalCluster with --workers N, or serial;
   common random numbers across settings).
 - **Stored** as strict JSON in sma_lab/data/tuning/<plant>.json with the command that
@@ -41,6 +43,11 @@ from pathlib import Path
 TUNING_LEVELS = (80.0, 100.0, 135.0, 105.0, 145.0, 95.0)  # [N/m] in the paper's model range
 TUNING_STEP_S = 40.0  # [s] per level, as Table 5's
 TUNING_SEEDS = (101, 102, 103, 104)  # sweep seeds of the tuning runs (Table 5 is scored on seeds 0, 1, ...)
+# The EKF-MPC's structures are picked after a confirmation round: each structure's chosen point run
+# again on these seeds (still not Table 5's), the lowest mean score over all eight seeds kept. The
+# minimum of several searches on four noisy seeds is biased towards whichever got lucky seeds: the
+# structures' scores differ by less than their intervals (docs/control_scores.md).
+CONFIRM_SEEDS = (105, 106, 107, 108)
 TV_COST = 0.01  # [N/m] per input range u_max of mean step input total variation
 MAX_EXTEND = 3  # rounds of edge extension per controller
 CONTROLLERS = ("PID", "Feedforward", "EKF-MPC")
@@ -121,18 +128,21 @@ def pi_start(setup) -> dict:
 # in the offset-free EKF-MPC). Each entry: Axis's arguments after the start (ratio, below, above[,
 # lo, hi, integer]). One knob: the control horizon Nc as a second one (3, 6, 12 around R's grid)
 # was tried and left the search path-dependent, its choice worse than the one-knob search's on the
-# thick wire (docs/control_scores.md); Np, Nc and the disturbance noise stay at the pipeline's
-# defaults.
+# thick wire (docs/control_scores.md), so Nc is a structure below (two values, each searched over
+# R); Np and the disturbance noise stay at the pipeline's defaults.
 MPC_AXES = (
     {"R": (math.sqrt(10.0), 1, 2)},
 )
 # The EKF-MPC's structures, each searched over MPC_AXES, the best kept: the cost without and with
 # its tail after the horizon (MPCSettings.tail_tau, in thermal time constants; 3 covers 95 % of
-# the transient). The tail prices how long the held input takes to reach the reference, which a
-# 1.5 s horizon cannot see from below a transformation band, but it prices it with the model's
-# long-run prediction, so it helps where that prediction is good and can hurt where it is not
-# (docs/control_scores.md): a choice per plant, made by the same search for every plant.
-MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0})
+# the transient), with the pipeline's control horizon Nc = 3 and with the paper's Nc = 5. The
+# tail prices how long the held input takes to reach the reference, which a 1.5 s horizon cannot
+# see from below a transformation band, but it prices it with the model's long-run prediction, so
+# it helps where that prediction is good and can hurt where it is not; five moves shape a step
+# more finely than three, at a slower solve (docs/control_scores.md). A choice per plant, made by
+# the same search and confirmation round (confirm) for every plant.
+MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0},
+                  {"tail_tau": 0.0, "Nc": 5}, {"tail_tau": 3.0, "Nc": 5})
 
 
 def spaces(setup, quick: bool = False) -> dict:
@@ -304,6 +314,10 @@ def search(controller: str, axes: dict, fixed: dict, seeds, score, run_kwargs: d
             key = {"grid": tuning_grid(controller, space, fixed, list(seeds)), "code": source_digest()}
             kw["out"] = Path(cache) / _digest(key)[:16]
         tab = tuning_table(controller, space, fixed, list(seeds), score=score, **kw)
+        if len(tab) and not (tab["n"] > 0).any():
+            pts = tab.attrs.get("points")
+            err = "" if pts is None or "error" not in pts else str(pts["error"].iloc[0])
+            log(f"  {controller}: every run of {len(tab)} point(s) failed ({err[:200]}); they are left out")
         for row in tab.to_dict("records"):
             cols = ("score_mean", "score_ci_low", "score_ci_high", "rmse_mean", "input_tv_mean")
             done[_key(row, names)] = {**{k: axes[k].fix(row[k]) for k in names},
@@ -352,6 +366,49 @@ def search(controller: str, axes: dict, fixed: dict, seeds, score, run_kwargs: d
             "input_tv": b.get("input_tv_mean"), "score_ci95": [b["score_ci_low"], b["score_ci_high"]],
             "points": sorted(done.values(), key=_order), "extended": extended,
             "on_edge": on_edge, "axes": {k: ax.grid() for k, ax in axes.items()}}
+
+
+def confirm(controller: str, tried: list, fixed: dict, seeds, score, run_kwargs: dict, log=print) -> int:
+    """The confirmation round of a controller's structures (CONFIRM_SEEDS): which one to keep.
+
+    Parameters
+    ----------
+    controller : str
+        The controller.
+    tried : list of dict
+        One entry per structure searched ({"structure", "chosen", "score", ...}); each gains
+        "confirm_score" (its chosen point's mean score on CONFIRM_SEEDS [N/m]) and "score_all"
+        (the mean over the search's seeds and CONFIRM_SEEDS [N/m]).
+    fixed : dict
+        The plant and scenario knobs of the search.
+    seeds : sequence of int
+        The search's seeds.
+    score : callable
+        The tuning score (sma_lab.sweep.tv_score).
+    run_kwargs : dict
+        For sma_lab.sweep.tuning_table.
+    log : callable
+        Progress lines.
+
+    Returns
+    -------
+    int
+        The index in tried of the structure with the lowest score_all.
+    """
+    from .sweep import tuning_table
+
+    for t in tried:
+        space = {k: [v] for k, v in t["chosen"].items() if k not in t["structure"]}
+        tab = tuning_table(controller, space, {**fixed, **t["structure"]}, list(CONFIRM_SEEDS), score=score,
+                           **run_kwargs)
+        row = tab.iloc[0]
+        n = int(row["n"])
+        t["confirm_score"] = _num(row["score_mean"]) if n else None
+        t["score_all"] = (t["score"] if not n else
+                          (t["score"] * len(seeds) + t["confirm_score"] * n) / (len(seeds) + n))
+        log(f"  {controller} {t['structure']}: confirmation {t['confirm_score']}, over all seeds "
+            f"{t['score_all']:.4g}")
+    return min(range(len(tried)), key=lambda i: tried[i]["score_all"])
 
 
 def tune(plant: str = "paper", params=None, out=None, workers: int | None = None, quick: bool = False,
@@ -425,19 +482,22 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
             tc = time.perf_counter()
             res = None
             structures = MPC_STRUCTURES if c == "EKF-MPC" else ({},)
-            tried = []
+            tried, runs = [], []
             for st in structures:
                 what = ", ".join(f"{k} = {v:g}" for k, v in st.items())
                 log(f"tuning {c} on {plant} ({', '.join(sp[c])}{'; ' + what if what else ''})")
                 r = search(c, sp[c], {**fixed, **st}, seeds, score, run_kwargs, refine=not quick, log=log,
                            cache=None if cache is None else Path(cache) / plant / c)
                 r["chosen"] = {**st, **r["chosen"]}
+                runs.append(r)
                 if st:
                     tried.append({"structure": st, "chosen": r["chosen"], "score": r["score"],
                                   "score_ci95": r["score_ci95"], "points": r["points"],
                                   "on_edge": r["on_edge"]})
-                if res is None or r["score"] < res["score"]:
-                    res = r
+            if len(tried) > 1 and not quick:
+                res = runs[confirm(c, tried, fixed, seeds, score, run_kwargs, log)]
+            else:
+                res = min(runs, key=lambda r: r["score"])
             if tried:
                 res["structures"] = tried
             res["wall_s"] = round(time.perf_counter() - tc, 1)

@@ -312,3 +312,46 @@ def test_a_pso_snapshot_is_the_shorter_run():
         pso(fun, low, high, opts, snapshots=(40,))
     with pytest.raises(ValueError, match="constant inertia"):
         pso(fun, low, high, PSOOptions(iters=80, inertia_end=0.2), snapshots=(40,))
+
+
+# --- restarts and parameters on a bound ---------------------------------------------------------
+def test_restarts_keep_the_best_of_the_seeds_runs(record):
+    T, y0 = record
+    y = y0 + 0.3 * np.random.default_rng(3).standard_normal(T.size)
+    opts = idf.PSOOptions(n_particles=8, iters=15)  # a small swarm: its seeds end in different places
+    singles = [idf.fit(T, y, seed=s, options=opts, max_nfev=5) for s in (4, 5, 6)]
+    best = idf.fit(T, y, seed=4, options=opts, max_nfev=5, restarts=3)
+    assert [r["seed"] for r in best.restarts] == [4, 5, 6]
+    assert [r["mse"] for r in best.restarts] == pytest.approx([f.cost for f in singles])
+    winner = min(singles, key=lambda f: f.cost)
+    assert best.seed == winner.seed and best.params == winner.params and best.cost == winner.cost
+    assert len({round(f.cost, 9) for f in singles}) > 1  # the test has a choice to make
+    assert best.to_dict()["restarts"] == [dict(r) for r in best.restarts]
+    with pytest.raises(ValueError, match="restarts"):
+        idf.fit(T, y, seed=None, options=opts, restarts=2)
+    with pytest.raises(ValueError, match="restarts"):
+        idf.fit(T, y, seed=0, options=opts, restarts=0)
+
+
+def test_a_parameter_pinned_by_the_box_is_reported_on_its_bound(record):
+    T, y = record
+    d = idf.bounds_preset((T.min(), T.max()), (y.min(), y.max()), rho=10.0).as_dict()
+    true_c = THETA[HYSTERESIS_NAMES.index("c")]
+    d["c"] = (0.0, 0.5 * true_c)  # the data want c = Table 1's, the box stops it at half
+    res = idf.fit(T, y, fixed={"rho": 10.0}, bounds=idf.Bounds.from_dict(d),
+                  options=idf.PSOOptions(n_particles=20, iters=40), seed=0)
+    assert "c (upper)" in res.on_bound
+    free = idf.fit(T, y, fixed={"rho": 10.0}, options=idf.PSOOptions(n_particles=20, iters=40), seed=0)
+    assert not any(n.startswith("c ") for n in free.on_bound)
+
+
+def test_table_2s_headline_fit_takes_the_best_of_its_restarts_and_ends_inside_its_box():
+    from sma_lab.io import load_rig_csv
+
+    rec = load_rig_csv()
+    res = idf.fit(rec.temperature_degC, rec.stiffness_N_per_m, "sgpi", fixed=idf.PAPER_FIXED, seed=0,
+                  restarts=idf.HEADLINE_RESTARTS)
+    # seed 0 alone ends in a worse basin with b0 and tau on their bounds (0.81 N/m)
+    first = res.restarts[0]
+    assert first["on_bound"] and first["mse"] > res.cost
+    assert res.on_bound == () and res.metrics["rmse"] < 0.7

@@ -56,7 +56,7 @@ def test_tail_needs_the_augmented_model_and_a_nonnegative_length():
         MPC(StateSpaceModel(PAPER), SETTINGS.with_(tail_tau=3.0), LIMITS)
 
 
-# The slow sensor's EKF-MPC (stored tuning: tail_tau = 3) on Table 5 seed 2, 160.2 s: the input has
+# The slow sensor's EKF-MPC (tail_tau = 3, KINK_PRESET below) on Table 5 seed 2, 160.2 s: the input has
 # just reached 0 on the 138.8 -> 111.0 N/m step and the optimum sits where an operator starts to move.
 KINK_STATE = [72.77000219335433, 3.3314015447024286, 3.058238314346885, 2.6430828104990973,
               2.2279055414104496, 1.8127309219294678, 1.3975622476885339, 0.9823995656598956,
@@ -64,17 +64,37 @@ KINK_STATE = [72.77000219335433, 3.3314015447024286, 3.058238314346885, 2.643082
               74.47962248864286, 4.17129096790858]
 
 
+# The slow sensor's model and tuning when the case was found (its SGPI then from one swarm run,
+# seed 0; the kit's model is now the best of identify.HEADLINE_RESTARTS runs): frozen here, so the
+# case does not move when the rig is identified or tuned again.
+KINK_PRESET = dict(
+    thermal=dict(Ts=0.1, a_c=0.9657555736376874, b_c=0.11767302017585099, c_c=0.6826033068738544),
+    hysteresis=dict(a0=0.5814375449266604, a1=0.18071969846243516, a2=-15.334476934757527,
+                    a3=2.9730478475572495, b0=3.7194516315719093, b1=0.21356383555704314,
+                    b2=-12.996624390127396, b3=-0.1853827069704867, rho=12.841154525819748,
+                    tau=0.4973344757784962, c=0.41513219412449387),
+    T0=20.01257302210934, output_range=(74.37116060474679, 141.6689135847419), R=0.0158113883008419,
+    tail_tau=3.0)
+
+
 def test_cold_retry_converges_where_second_order_corrections_cycle():
+    import dataclasses
+
     import casadi as ca
 
     from sma_lab import pipeline as pl
     from sma_lab.control.mpc import build_ipopt
+    from sma_lab.params import HysteresisParams, Preset, ThermalParams
     from sma_lab.plants.rig import shipped_rig
 
+    k = KINK_PRESET
+    preset = Preset(ThermalParams(**k["thermal"]), HysteresisParams(**k["hysteresis"]), T0=k["T0"],
+                    source="the slow sensor's seed-0 fit")
     setup = pl.rig_setup(shipped_rig("slow_sensor"))
-    mpc = pl.tuned_controllers(setup, pl.stored_tuning(setup))[0]["EKF-MPC"].mpc
+    limits = setup.limits.with_output_range(*k["output_range"])
+    setup = dataclasses.replace(setup, preset=preset, limits=limits)
+    mpc = pl.make_ekf_mpc(setup, pl.MPC_SETTINGS.with_(R=k["R"], tail_tau=k["tail_tau"])).mpc
     pb, s = mpc.problem, mpc.settings
-    assert s.tail_tau == 3.0
     args = dict(x0=np.zeros(pb.nz), p=np.r_[KINK_STATE, 0.00024347103537003534, 110.96], lbx=pb.lbx,
                 ubx=pb.ubx, lbg=pb.lbg, ubg=pb.ubg)
     # IPOPT's defaults (second-order corrections on) cycle to the iteration limit here ...

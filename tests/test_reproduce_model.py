@@ -58,3 +58,18 @@ def test_a_partial_run_keeps_the_other_sections(tmp_path):
     res = json.loads((tmp_path / "results.json").read_text())
     assert res["ekf"] == {"seeds": 3} and "model" in res
     assert set(res["timings_s"]) == {"ekf", "model"}
+
+
+def test_report_says_how_each_fit_was_got_and_what_ended_on_a_bound():
+    from sma_lab.reproduce.report import _identification
+
+    runs = [{"seed": 0, "mse": 0.66, "on_bound": ["b0 (upper)", "tau (upper)"]},
+            {"seed": 1, "mse": 0.34, "on_bound": []}]
+    fit = {"rmse": 0.58, "aae": 0.29, "mrde_pct": 4.2, "seed": 1, "restarts": runs, "on_bound": []}
+    ctrl = {"rmse": 0.46, "seed": 2, "restarts": runs, "on_bound": ["b0 (upper)"]}
+    ident = {"rig": {"sgpi": fit, "gpi": fit}, "rig_controller_model": ctrl}
+    page = _identification({"identification": ident})
+    assert "SGPI: the best of 2 swarm runs (seed 1 kept); on a bound of the box: none." in page
+    assert ("controllers&#x27; SGPI: the best of 2 swarm runs (seed 2 kept); on a bound of the box: "
+            "b0 (upper)") in page
+    assert "trades against its offset b3" in page

@@ -42,6 +42,51 @@ def test_search_extends_an_edge_and_ends_inside(monkeypatch):
     assert len(res["points"]) == len({(p["Kp"], p["Ti"]) for p in res["points"]})  # each point once
 
 
+def test_a_sweep_whose_every_point_fails_is_ranked_not_raised():
+    # Nc > Np is refused inside each run: every point of the sweep fails, and the table says so
+    fixed = {"plant": "paper", "staircase": "tuning", "step_s": 2.0}
+    tab = sweep.tuning_table("EKF-MPC", {"Nc": [30]}, fixed, [101], score=sweep.tv_score(0.01, 1.0),
+                             serial=True, log=lambda s: None)
+    assert list(tab["n"]) == [0] and list(tab["errors"]) == [1] and tab["score_mean"].isna().all()
+    assert "Nc must be <= Np" in tab.attrs["points"]["error"].iloc[0]
+
+
+def test_search_goes_on_past_a_sweep_whose_every_point_failed(monkeypatch):
+    calls, good = [], _fake_table({"Kp": 2.0}, [])
+
+    def flaky(controller, space, fixed, seeds, score=None, **kw):
+        calls.append(space)
+        tab = good(controller, space, fixed, seeds, score, **kw)
+        if len(calls) == 2:  # the second sweep: every run failed
+            tab["n"], tab["errors"], tab["score_mean"] = 0, len(seeds), float("nan")
+            tab.attrs["points"] = pd.DataFrame({"error": ["RuntimeError: worker lost"]})
+        return tab
+
+    monkeypatch.setattr(sweep, "tuning_table", flaky)
+    lines = []
+    res = tp.search("PID", {"Kp": tp.Axis(1.0, 2.0, 1, 1)}, {"plant": "paper"}, [1, 2], None, {},
+                    log=lines.append)
+    assert any("every run of" in ln and "worker lost" in ln for ln in lines)
+    assert res["chosen"]["Kp"] == pytest.approx(2.0)
+
+
+def test_confirmation_keeps_the_structure_best_over_all_seeds_not_the_luckiest_search(monkeypatch):
+    # structure A won its search by 0.05 N/m on four seeds, B is better on the four confirmation seeds
+    conf = {0.0: 4.5, 3.0: 4.2}
+
+    def table(controller, space, fixed, seeds, score=None, **kw):
+        assert list(seeds) == list(tp.CONFIRM_SEEDS) and list(space) == ["R"]
+        return pd.DataFrame([{"R": space["R"][0], "n": len(seeds), "score_mean": conf[fixed["tail_tau"]]}])
+
+    monkeypatch.setattr(sweep, "tuning_table", table)
+    tried = [{"structure": {"tail_tau": 0.0}, "chosen": {"tail_tau": 0.0, "R": 0.1}, "score": 4.30},
+             {"structure": {"tail_tau": 3.0}, "chosen": {"tail_tau": 3.0, "R": 0.5}, "score": 4.35}]
+    kept = tp.confirm("EKF-MPC", tried, {"plant": "paper"}, tp.TUNING_SEEDS, None, {}, log=lambda s: None)
+    assert kept == 1
+    assert tried[0]["score_all"] == pytest.approx(4.40) and tried[1]["score_all"] == pytest.approx(4.275)
+    assert tried[1]["confirm_score"] == pytest.approx(4.2)
+
+
 def test_search_cache_is_keyed_by_the_code_as_well_as_the_grid(monkeypatch, tmp_path):
     # an edited kit must not be handed the scores its previous version left in --cache
     outs = []
@@ -126,9 +171,13 @@ def test_stored_tunings_hold_their_command_grid_and_an_interior_choice(path):
             tried = sorted({p[k] for p in r["points"]})
             assert tried[0] < v < tried[-1], (name, k)
         assert min(p["score_mean"] for p in r["points"]) == pytest.approx(r["score"])
-        if name == "EKF-MPC":  # every structure searched, the best one kept
+        if name == "EKF-MPC":  # every structure searched and confirmed, the best over all seeds kept
             assert [st["structure"] for st in r["structures"]] == list(tp.MPC_STRUCTURES)
-            best = min(r["structures"], key=lambda st: st["score"])
+            for st in r["structures"]:
+                n1, n2 = len(tp.TUNING_SEEDS), len(tp.CONFIRM_SEEDS)
+                mean = (st["score"] * n1 + st["confirm_score"] * n2) / (n1 + n2)
+                assert st["score_all"] == pytest.approx(mean)
+            best = min(r["structures"], key=lambda st: st["score_all"])
             assert best["chosen"] == r["chosen"] and best["score"] == pytest.approx(r["score"])
             assert all(st["on_edge"] == [] for st in r["structures"])
     assert tp.load_stored(path.stem)["path"].endswith(f"data/tuning/{path.name}")

@@ -97,6 +97,10 @@ def test_reproduce_quick_from_the_installed_package(installed):
     ctrl = res["identification"]["rig_controller_model"]  # beside Table 2: the rig MPC's own fit
     assert ctrl["fitted_against"] == "spring"
     assert 0 < ctrl["rmse"] < res["identification"]["rig"]["sgpi"]["rmse"]  # 0.46 vs 0.81 N/m
+    # the best of several swarm runs, each reported with what ended on a bound (quick Table 2: one run)
+    assert len(ctrl["restarts"]) > 1 and ctrl["seed"] in [r["seed"] for r in ctrl["restarts"]]
+    assert min(r["mse"] for r in ctrl["restarts"]) == pytest.approx(ctrl["rmse"] ** 2, rel=1e-6)
+    assert "on_bound" in ctrl and res["identification"]["rig"]["sgpi"]["restarts"] == []
     assert (installed["work"] / "results" / "report.html").is_file()
 
 

@@ -20,6 +20,13 @@ After Zakerzadeh & Sayyaadi (2013), as the paper uses it (Section 4):
   (measurement noise alone must not make the parameters drift), and no adaptation while the
   input is clipped to [u_min, u_max] (u >= 0: the supply cannot cool).
 - the trim PID (sma_lab.control.pid.PID) corrects the inverse model's error in degC.
+- behind a lagged thermocouple (SensorSpec.T_lag_s > 0, a rig's datasheet) the scheme works on
+  the spring's temperature estimated by sma_lab.estimation.thermal.ThermalLagKF, not on the raw
+  reading: the MRAC's first-order reference model and the inverse SGPI (fitted against the
+  spring's temperature) are both about the spring, and a 1 s lag closed around the MRAC made it
+  limit-cycle (slow-sensor rig: 2.2 N/m peak to peak, input total variation 810 A^2 on one level
+  against 174 with the spring's true temperature). The EKF-MPC has the same knowledge through its
+  lag state; the paper's plant has no lag and its feedforward is unchanged.
 """
 
 from __future__ import annotations
@@ -171,7 +178,8 @@ class FeedforwardController:
         the inverse's reachable temperatures.
     sensors : sma_lab.plants.base.SensorSpec, optional
         The instruments: without explicit MRAC settings, the MRAC's dead zone is 2 standard
-        deviations of the thermocouple noise (default the paper's R_c std 0.25 degC: 0.5 degC).
+        deviations of the thermocouple noise (default the paper's R_c std 0.25 degC: 0.5 degC);
+        a thermocouple lag T_lag_s > 0 puts a ThermalLagKF between the reading and the scheme.
     trim : PIDGains
         The trim PID on the stiffness error [degC per N/m].
     mrac : MRACSettings, optional
@@ -198,6 +206,11 @@ class FeedforwardController:
         if not (math.isfinite(dT_max) and dT_max > 0):
             raise ValueError(f"dT_max must be a finite number > 0, got {dT_max!r}")
         self.trim = PID(trim, preset.thermal.Ts, -dT_max, dT_max)
+        self.observer = None
+        if sensors is not None and sensors.T_lag_s > 0:
+            from ..estimation.thermal import ThermalLagKF
+
+            self.observer = ThermalLagKF(preset, sensors.T_lag_s, sensors.T_std)
         self.reset()
 
     def reset(self) -> None:
@@ -205,6 +218,7 @@ class FeedforwardController:
         self.inverse.reset()
         self.mrac.reset()
         self.trim.reset()
+        self._u_prev = None  # None: the next reading is the first (the observer starts there)
 
     def step(self, reading: Reading, y_ref: float):
         """The input for this reading and reference.
@@ -219,12 +233,20 @@ class FeedforwardController:
         Returns
         -------
         tuple
-            (u [A^2], info with T_ff, T_ref, dT_trim [degC] and the MRAC's error).
+            (u [A^2], info with T_ff, T_ref, dT_trim, T_hat (the temperature the scheme used)
+            [degC] and the MRAC's error).
         """
         T_meas, y_meas = reading.T_meas, reading.y_meas
+        if self.observer is not None:
+            if self._u_prev is None:
+                self.observer.reset(T_meas)
+                T_meas = self.observer.update(T_meas)
+            else:
+                T_meas = self.observer.step(T_meas, self._u_prev)
         self.inverse.observe(T_meas)
         T_ff = self.inverse.temperature_for(y_ref)
         dT = self.trim.update(y_ref, y_meas)
         T_ref = min(max(T_ff + dT, self.inverse.T_min), self.inverse.T_max)
         u = self.mrac.update(T_ref, T_meas)
-        return u, {"T_ff": T_ff, "T_ref": T_ref, "dT_trim": dT, "mrac_eps": self.mrac.eps}
+        self._u_prev = u
+        return u, {"T_ff": T_ff, "T_ref": T_ref, "dT_trim": dT, "T_hat": T_meas, "mrac_eps": self.mrac.eps}

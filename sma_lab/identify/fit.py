@@ -14,15 +14,23 @@ from .objective import MIN_SAMPLES, Bounds, Objective, bounds_preset, check_magn
 from .pso import PSOOptions, pso
 from .refine import refine
 
-
 # --- fitting ----------------------------------------------------------------------------------
+# Swarm runs of the kit's headline fits (Table 2, a rig's controller model): one swarm can settle
+# in a worse basin. On the shipped rig record (rho = 10) seed 0 of five ended at 0.81 N/m RMSE with
+# b0 and tau on their bounds, seed 2 at 0.58 with every parameter inside the box; on the thick
+# wire's identification run seed 0 at 0.65 N/m, seed 3 at 0.49. A fit takes seconds.
+HEADLINE_RESTARTS = 5
+
+
 @dataclass
 class FitResult:
     """A fitted model: name, parameters, Table 2 metrics on the fitted data, and how it was got.
 
     cost_pso / cost: MSE after the swarm / after refinement (equal when not refined); history:
     the swarm's best cost per iteration; wall_s: {"pso", "refine"} seconds; bounds: the search
-    box the fit used (the data's preset unless one was given).
+    box the fit used (the data's preset unless one was given); on_bound: the free parameters that
+    ended within 0.1 % of the box's width from a bound ("b0 (upper)"); restarts: one {"seed",
+    "mse", "on_bound"} per swarm run when several were made (the kept one is ``seed``).
     """
 
     model: str
@@ -39,6 +47,8 @@ class FitResult:
     fixed: dict = field(default_factory=dict)
     wall_s: dict = field(default_factory=dict)
     bounds: Bounds | None = None
+    on_bound: tuple = ()
+    restarts: tuple = ()
 
     def predict(self, T) -> np.ndarray:
         return model_for(self.params, self.n_ops, self.eps).simulate(T)
@@ -50,12 +60,13 @@ class FitResult:
                 **{k: float(v) for k, v in self.metrics.items()}, "n_samples": self.n_samples,
                 "seed": self.seed, "n_ops": self.n_ops, "eps": self.eps, "fixed": self.fixed,
                 "mse_pso": self.cost_pso, "mse": self.cost, "n_evals": self.n_evals,
+                "on_bound": list(self.on_bound), "restarts": [dict(r) for r in self.restarts],
                 "wall_s": {k: round(v, 3) for k, v in self.wall_s.items()}}
 
 
 def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds: Bounds | None = None,
         fixed=None, options: PSOOptions | None = None, refine_fit: bool | None = None,
-        max_nfev: int = 100, seed: int | None = 0, start=None) -> FitResult:
+        max_nfev: int = 100, seed: int | None = 0, start=None, restarts: int = 1) -> FitResult:
     """Fit GPI or SGPI to a record: PSO over the free parameters, then (SGPI) refinement.
 
     Parameters
@@ -87,6 +98,9 @@ def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds
     start : HysteresisParams or array_like, optional
         Parameter sets (paper coordinates, (m, 11)) placed in the initial swarm, e.g. an SGPI
         fit to warm-start a GPI fit.
+    restarts : int
+        Independent swarm runs (seeds seed, seed + 1, ...; each refined), the lowest final MSE
+        kept (HEADLINE_RESTARTS for the kit's own fits). Needs an integer seed when > 1.
 
     Returns
     -------
@@ -102,21 +116,44 @@ def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds
     refine_fit = (model == "sgpi") if refine_fit is None else bool(refine_fit)
     if refine_fit and model != "sgpi":
         raise ValueError("refine_fit: only the SGPI is smooth enough to refine; use refine_fit=False")
+    restarts = check_int("restarts", restarts, lo=1)
+    if restarts > 1 and seed is None:
+        raise ValueError("restarts > 1 needs an integer seed (the runs use seed, seed + 1, ...)")
     low, high = np.asarray(bounds.low)[obj.free], np.asarray(bounds.high)[obj.free]
     x0 = None
     if start is not None:
         x0 = obj.free_of(start.to_array() if isinstance(start, HysteresisParams) else start)
-    res = pso(obj, low, high, options, seed, x0=x0)
-    z, cost, wall = res.x, res.cost, {"pso": res.wall_s}
-    if refine_fit:
-        ref = refine(obj, z, max_nfev=max_nfev, bounds=bounds)
-        wall["refine"] = ref.wall_s
-        if ref.cost < cost:  # least_squares never ends worse than its start, but be explicit
-            z, cost = ref.x, ref.cost
+    runs = []
+    for i in range(restarts):
+        s_i = None if seed is None else int(seed) + i
+        res = pso(obj, low, high, options, s_i, x0=x0)
+        z, cost, wall = res.x, res.cost, {"pso": res.wall_s}
+        if refine_fit:
+            ref = refine(obj, z, max_nfev=max_nfev, bounds=bounds)
+            wall["refine"] = ref.wall_s
+            if ref.cost < cost:  # least_squares never ends worse than its start, but be explicit
+                z, cost = ref.x, ref.cost
+        runs.append((cost, s_i, z, res, wall, _on_bound(obj, z, low, high)))
+    cost, seed, z, res, wall, edge = min(runs, key=lambda r: r[0])
+    wall = {k: sum(r[4].get(k, 0.0) for r in runs) for k in wall}
+    summary = (tuple({"seed": r[1], "mse": float(r[0]), "on_bound": list(r[5])} for r in runs)
+               if restarts > 1 else ())
     params = HysteresisParams.from_array(obj.full(z))
     y_fit = model_for(params, n_ops, obj.eps).simulate(obj.T)
     return FitResult(model, params, fit_metrics(obj.y, y_fit), int(obj.T.size), seed, res.history,
-                     res.cost, cost, obj.n_evals, check_n_ops(n_ops), obj.eps, obj.fixed, wall, bounds)
+                     res.cost, cost, obj.n_evals, check_n_ops(n_ops), obj.eps, obj.fixed, wall, bounds,
+                     edge, summary)
+
+
+def _on_bound(obj: Objective, z, low, high, frac: float = 1e-3) -> tuple:
+    """The free parameters within frac of the box's width from a bound, as "name (lower)" or
+    "name (upper)"."""
+    tol = frac * (high - low)
+    out = []
+    for n, v, lo, hi, t in zip(obj.free_names, z, low, high, tol, strict=True):
+        if v <= lo + t or v >= hi - t:
+            out.append(f"{n} ({'lower' if v <= lo + t else 'upper'})")
+    return tuple(out)
 
 
 class HysteresisRegressor:

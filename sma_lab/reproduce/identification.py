@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..identify.fit import fit
+from ..identify.fit import HEADLINE_RESTARTS, fit
 from ..identify.objective import PAPER_FIXED
 from ..identify.pso import PSOOptions
 from ..io import FLEXINOL_STRESSES_MPA, load_flexinol, load_rig_csv
@@ -11,9 +11,13 @@ from ..params import HYSTERESIS_NAMES, HysteresisParams
 from ..viz import COLORS, new_figure, savefig
 
 
-def _m(metrics: dict, params: HysteresisParams) -> dict:
-    return {**{k: float(metrics[k]) for k in ("rmse", "aae", "mrde_pct")},
-            "params": {n: float(v) for n, v in zip(HYSTERESIS_NAMES, params.to_array(), strict=True)}}
+def _m(metrics: dict, params: HysteresisParams, res=None) -> dict:
+    out = {**{k: float(metrics[k]) for k in ("rmse", "aae", "mrde_pct")},
+           "params": {n: float(v) for n, v in zip(HYSTERESIS_NAMES, params.to_array(), strict=True)}}
+    if res is not None:  # how the fit was got: the seed kept, every restart, parameters on a bound
+        d = res.to_dict()
+        out.update({k: d[k] for k in ("seed", "restarts", "on_bound")})
+    return out
 
 
 def reproduce_section(out_dir, quick: bool) -> dict:
@@ -32,8 +36,10 @@ def reproduce_section(out_dir, quick: bool) -> dict:
     Returns
     -------
     dict
-        {"rig": {model: metrics and params}, "rig_controller_model": the pipeline's fit (rmse, fitted_against,
-        params, source), "flexinol": {...}}.
+        {"rig": {model: metrics, params and how the fit was got (seed kept, restarts, on_bound)},
+        "rig_controller_model": the pipeline's fit (rmse, fitted_against, params, source, seed,
+        restarts, on_bound), "flexinol": {...}}. Full runs keep the best of HEADLINE_RESTARTS
+        swarm runs of each fit, quick runs one.
     """
     from pathlib import Path
 
@@ -44,10 +50,13 @@ def reproduce_section(out_dir, quick: bool) -> dict:
     nfev = 15 if quick else 100
     rec = load_rig_csv()
     T, y = rec.temperature_degC, rec.stiffness_N_per_m
-    fits = {m: fit(T, y, m, fixed=PAPER_FIXED, options=opts, max_nfev=nfev, seed=0) for m in ("gpi", "sgpi")}
+    restarts = 1 if quick else HEADLINE_RESTARTS
+    fits = {m: fit(T, y, m, fixed=PAPER_FIXED, options=opts, max_nfev=nfev, seed=0, restarts=restarts)
+            for m in ("gpi", "sgpi")}
     flex = {s: load_flexinol(s) for s in FLEXINOL_STRESSES_MPA}
     train = 100
-    f_flex = fit(flex[train]["T"], flex[train]["recovered"], "sgpi", options=opts, max_nfev=nfev, seed=0)
+    f_flex = fit(flex[train]["T"], flex[train]["recovered"], "sgpi", options=opts, max_nfev=nfev, seed=0,
+                 restarts=restarts)
     validate = {str(s): _m(fit_metrics(d["recovered"], f_flex.predict(d["T"])), f_flex.params)
                 for s, d in flex.items() if s != train}
     _figures(out_dir, T, y, fits, flex, f_flex, train)
@@ -55,11 +64,11 @@ def reproduce_section(out_dir, quick: bool) -> dict:
     # spring's temperature reconstructed by the thermal fit (Table 2 above fits against the
     # thermocouple's readings, as the paper's authors did); reported beside it.
     ctrl = identify_rig()
-    return {"rig": {m: _m(f.metrics, f.params) for m, f in fits.items()},
+    return {"rig": {m: _m(f.metrics, f.params, f) for m, f in fits.items()},
             "rig_controller_model": {"rmse": float(ctrl.sgpi_rmse), "fitted_against": ctrl.against,
                                      "params": {k: float(v) for k, v in vars(ctrl.preset.hysteresis).items()},
-                                     "source": ctrl.preset.source},
-            "flexinol": {"train_MPa": train, "sgpi": {"train": _m(f_flex.metrics, f_flex.params),
+                                     "source": ctrl.preset.source, **ctrl.sgpi_fit},
+            "flexinol": {"train_MPa": train, "sgpi": {"train": _m(f_flex.metrics, f_flex.params, f_flex),
                                                       "validate": validate}}}
 
 

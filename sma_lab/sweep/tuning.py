@@ -133,7 +133,8 @@ def tuning_table(controller: str, space: dict, fixed: dict | None = None, seeds=
     table = res.table.copy()
     score = default_score if score is None else score
     ok = table["status"] == "ok"
-    table["score"] = np.where(ok, score(table.where(ok)), np.nan)
+    # a sweep whose every point failed has no metric columns to score: its rows keep n = 0
+    table["score"] = np.where(ok, score(table.where(ok)), np.nan) if ok.any() else np.nan
     names = [k for k in space if k in table.columns]
     metrics = [c for c in ("rmse", "overshoot_pct", "settling_s", "steady_error", "input_tv",
                            "limit_cycle_pp") if c in table.columns]
