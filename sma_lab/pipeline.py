@@ -167,7 +167,8 @@ class Identification:
     the fits' output errors on the identification record; output_range [N/m] of the model;
     record: the identification run (sma_lab.plants.rig.RigRecord); I_A: its heating current;
     against: the temperature the SGPI was fitted against ('spring' or 'sensor', identify_rig);
-    sgpi_fit: the SGPI's FitResult summary (seed kept, every restart's MSE, parameters on a bound).
+    sgpi_fit: the SGPI fit's FitResult.provenance() (seed kept, every restart's MSE, parameters on
+    a bound).
     """
 
     preset: Preset
@@ -187,7 +188,7 @@ class Identification:
                             "time_constant_s": th.time_constant_zoh, "rmse_degC": self.thermal_rmse},
                 "sgpi": {"params": {k: float(v) for k, v in self.preset.hysteresis.__dict__.items()},
                          "rmse_N_per_m": self.sgpi_rmse, "fitted_against": self.against,
-                         **{k: v for k, v in self.sgpi_fit.items() if k in ("seed", "restarts", "on_bound")}},
+                         **self.sgpi_fit},
                 "output_range_N_per_m": list(self.output_range)}
 
 
@@ -275,9 +276,8 @@ def _identify_rig(params: RigParams, seed: int, Ts: float, against: str) -> Iden
                            f"seed={seed}, Ts={IDENTIFICATION_TS:g}); SGPI against the "
                            + ("spring's temperature reconstructed by the thermal fit" if against == "spring"
                               else "thermocouple's readings"))
-    d = hy.to_dict()
     return Identification(preset, th.rmse, hy.metrics["rmse"], output_range(preset, params.I_max ** 2), rec,
-                          float(rec.meta["I"]), against, {k: d[k] for k in ("seed", "restarts", "on_bound")})
+                          float(rec.meta["I"]), against, hy.provenance())
 
 
 def rig_setup(params: RigParams = DEFAULT_RIG, seed: int = 0) -> Setup:

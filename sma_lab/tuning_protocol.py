@@ -133,14 +133,15 @@ def pi_start(setup) -> dict:
 MPC_AXES = (
     {"R": (math.sqrt(10.0), 1, 2)},
 )
-# The EKF-MPC's structures, each searched over MPC_AXES, the best kept: the cost without and with
-# its tail after the horizon (MPCSettings.tail_tau, in thermal time constants; 3 covers 95 % of
-# the transient), with the pipeline's control horizon Nc = 3 and with the paper's Nc = 5. The
-# tail prices how long the held input takes to reach the reference, which a 1.5 s horizon cannot
-# see from below a transformation band, but it prices it with the model's long-run prediction, so
-# it helps where that prediction is good and can hurt where it is not; five moves shape a step
-# more finely than three, at a slower solve (docs/control_scores.md). A choice per plant, made by
-# the same search and confirmation round (confirm) for every plant.
+# The EKF-MPC's structures, each searched over MPC_AXES, the best after the confirmation round
+# kept: the cost without and with its tail after the horizon (MPCSettings.tail_tau, in thermal
+# time constants; 3 covers 95 % of the transient), with the pipeline's control horizon Nc = 3
+# and with the paper's Nc = 5. The tail prices how long the held input takes to reach the
+# reference, which a 1.5 s horizon cannot see from below a transformation band, but it prices it
+# with the model's long-run prediction, so it helps where that prediction is good and can hurt
+# where it is not; five moves shape a step more finely than three, at a slower solve
+# (docs/control_scores.md). A choice per plant, made by the same search and confirmation round
+# (confirm) for every plant.
 MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0},
                   {"tail_tau": 0.0, "Nc": 5}, {"tail_tau": 3.0, "Nc": 5})
 
@@ -480,7 +481,6 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     try:
         for c in controllers:
             tc = time.perf_counter()
-            res = None
             structures = MPC_STRUCTURES if c == "EKF-MPC" else ({},)
             tried, runs = [], []
             for st in structures:

@@ -78,6 +78,7 @@ class ThermalLagKF:
 
     @property
     def x(self) -> np.ndarray:
+        """The whole estimate [T, T_tc, d_T] ([degC], [degC], [degC per sample]), a copy."""
         return self._kf.x.ravel().copy()
 
     @property

@@ -53,6 +53,11 @@ class FitResult:
     def predict(self, T) -> np.ndarray:
         return model_for(self.params, self.n_ops, self.eps).simulate(T)
 
+    def provenance(self) -> dict:
+        """How the fit was got, JSON-ready: {"seed" (the run kept), "restarts", "on_bound"}."""
+        return {"seed": self.seed, "restarts": [dict(r) for r in self.restarts],
+                "on_bound": list(self.on_bound)}
+
     def to_dict(self) -> dict:
         """JSON-ready: model, parameters, rmse, aae, mrde_pct, n_samples, seed and the details."""
         names = zip(HYSTERESIS_NAMES, self.params.to_array(), strict=True)
@@ -60,8 +65,7 @@ class FitResult:
                 **{k: float(v) for k, v in self.metrics.items()}, "n_samples": self.n_samples,
                 "seed": self.seed, "n_ops": self.n_ops, "eps": self.eps, "fixed": self.fixed,
                 "mse_pso": self.cost_pso, "mse": self.cost, "n_evals": self.n_evals,
-                "on_bound": list(self.on_bound), "restarts": [dict(r) for r in self.restarts],
-                "wall_s": {k: round(v, 3) for k, v in self.wall_s.items()}}
+                **self.provenance(), "wall_s": {k: round(v, 3) for k, v in self.wall_s.items()}}
 
 
 def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds: Bounds | None = None,

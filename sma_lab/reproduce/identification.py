@@ -15,8 +15,7 @@ def _m(metrics: dict, params: HysteresisParams, res=None) -> dict:
     out = {**{k: float(metrics[k]) for k in ("rmse", "aae", "mrde_pct")},
            "params": {n: float(v) for n, v in zip(HYSTERESIS_NAMES, params.to_array(), strict=True)}}
     if res is not None:  # how the fit was got: the seed kept, every restart, parameters on a bound
-        d = res.to_dict()
-        out.update({k: d[k] for k in ("seed", "restarts", "on_bound")})
+        out.update(res.provenance())
     return out
 
 
