@@ -133,6 +133,13 @@ def pi_start(setup) -> dict:
 MPC_AXES = (
     {"R": (math.sqrt(10.0), 1, 2)},
 )
+# The hold term's weight in the structures that have it (MPCSettings.hold_weight, normalised like R).
+# A tie-breaker must not outweigh an error the loop should correct: crossing a dead zone can take half
+# the input range held, and that must cost less than a 0.3 N/m error (the steady-error goal) over the
+# horizon, Q Np (0.3 / y_span)^2 with y_span ~ 74 N/m: hold_weight (1/2)^2 <= 2.5e-4. At 0.1 it held
+# the thick wire 1.2 N/m off a level and slowed the default rig's climb to its saturated top
+# (docs/control_scores.md, "A hold term").
+HOLD_WEIGHT = 1e-3
 # The EKF-MPC's structures, each searched over MPC_AXES, the best after the confirmation round
 # kept: the cost without and with its tail after the horizon (MPCSettings.tail_tau, in thermal
 # time constants; 3 covers 95 % of the transient), with the pipeline's control horizon Nc = 3
@@ -143,7 +150,9 @@ MPC_AXES = (
 # (docs/control_scores.md). A choice per plant, made by the same search and confirmation round
 # (confirm) for every plant.
 MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0},
-                  {"tail_tau": 0.0, "Nc": 5}, {"tail_tau": 3.0, "Nc": 5})
+                  {"tail_tau": 0.0, "Nc": 5}, {"tail_tau": 3.0, "Nc": 5},
+                  {"tail_tau": 0.0, "hold_weight": HOLD_WEIGHT},
+                  {"tail_tau": 0.0, "Nc": 5, "hold_weight": HOLD_WEIGHT})
 
 
 def spaces(setup, quick: bool = False) -> dict:

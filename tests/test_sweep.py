@@ -236,9 +236,9 @@ def test_points_are_dealt_costliest_first_one_per_worker_thread(tmp_path):
 
     def spy(fn, *args, key=None, **kw):
         fut = submit(fn, *args, key=key, **kw)
-        if key in step_of:
+        if key.split("@")[0] in step_of:
             in_flight = sum(f.status == "pending" for f, _ in submitted)
-            submitted.append((fut, step_of[key]))
+            submitted.append((fut, step_of[key.split("@")[0]]))
             assert in_flight < 2, f"{key} submitted with {in_flight} points in flight on 2 threads"
             assert not any(isinstance(a, type(fut)) for a in args), "a point took a future argument"
         return fut
@@ -252,6 +252,48 @@ def test_points_are_dealt_costliest_first_one_per_worker_thread(tmp_path):
         sweep.stop_cluster(client)
     assert res.complete and res.errors == 0
     assert [step for _, step in submitted] == [60.0] * 3 + [20.0] * 3
+
+
+def test_consecutive_sweeps_on_one_client_never_reuse_a_key(tmp_path):
+    # each sweep cancels its futures when it ends; a new future under a key still being cancelled
+    # came back cancelled: both points of a tuning sweep that shared the plant's setup stage with
+    # the sweep before failed with 'setup: NoneType: None' at random
+    fixed = {**{k: v for k, v in PID.items() if k != "Kp"}, "step_s": 10.0}
+    grid = {"kind": "closed_loop", "fixed": fixed, "vary": {"Kp": [0.02, 0.03]}, "seeds": 1}
+    client = sweep.start_cluster(workers=2)
+    keys, submit = [], client.submit
+
+    def spy(fn, *args, key=None, **kw):
+        keys.append(key)
+        return submit(fn, *args, key=key, **kw)
+
+    client.submit = spy
+    try:
+        results = [sweep.run_sweep(grid, tmp_path / f"s{i}", client=client, **QUIET) for i in range(3)]
+    finally:
+        sweep.stop_cluster(client)
+    assert all(r.complete and r.errors == 0 for r in results)
+    assert any(k.startswith("stage-") for k in keys)  # the shared setup stage ran in every sweep
+    assert len(keys) == len(set(keys)), "a key was submitted twice"
+
+
+def test_a_cancelled_future_is_reported_as_cancelled():
+    from sma_lab.sweep.run import _future_error
+
+    class Cancelled:
+        status = "cancelled"
+
+        def exception(self):
+            return None
+
+    class Failed:
+        status = "error"
+
+        def exception(self):
+            return ValueError("bad knob\nsecond line")
+
+    assert _future_error(Cancelled()).startswith("CancelledError: the task was cancelled")
+    assert _future_error(Failed()) == "ValueError: bad knob"
 
 
 def test_start_cluster_slows_dasks_housekeeping_timers_unless_the_user_set_them():
@@ -286,8 +328,8 @@ def test_on_a_scheduler_of_unknown_size_every_ready_point_is_submitted_at_once(t
     submitted, before_first_row, submit = [], [], remote.submit
 
     def spy(fn, *args, key=None, **kw):
-        if key in step_of:
-            submitted.append(step_of[key])
+        if key.split("@")[0] in step_of:
+            submitted.append(step_of[key.split("@")[0]])
         return submit(fn, *args, key=key, **kw)
 
     remote.submit = spy

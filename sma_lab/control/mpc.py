@@ -98,6 +98,19 @@ class MPCSettings:
         so a horizon that short sees no gain in heating faster, and the steady-state term
         alone picks the held input that ends at the reference, reached as slowly as that
         input heats; the tail prices the time to get there.
+    hold_weight : float
+        Weight (same units as R; default 0: none) on the plan's final, held input differing
+        from the input that holds the spring's temperature where the estimate has it now,
+        u_hold = ((1 - a_c) T_hat - c_c - d_T) / b_c. Why: inside a hysteresis loop a whole
+        interval of held inputs gives the same stiffness (the operators sit between their
+        envelopes), so the tracking cost does not say which one to hold; the plan may hold an
+        input that lets the temperature drift through the loop's dead zone until it meets a
+        branch that the identified model places elsewhere than the plant has it, the stiffness
+        moves, and the loop recovers by crossing the whole loop: a limit cycle. The term picks
+        the input that keeps the temperature still. Where the spring sits in the dead zone is
+        also a bet on the next step (a spring left to cool towards its cooling branch answers the
+        next cooling step sooner), so it is a structure the tuning protocol tries per plant
+        (sma_lab.tuning_protocol.MPC_STRUCTURES; docs/control_scores.md, "A hold term").
     u_min, u_max : float or None
         Input bounds [A^2]; None (default): the plant's supply range (PlantLimits.u_min, u_max),
         [0, 1] for the paper's 1 A supply that can only heat.
@@ -148,6 +161,7 @@ class MPCSettings:
     u_span: float | None = None
     Q_terminal: float = 0.0
     tail_tau: float = 0.0
+    hold_weight: float = 0.0
     u_min: float | None = None
     u_max: float | None = None
     du_min: float | None = None
@@ -189,6 +203,8 @@ class MPCSettings:
                                                             nonneg=True))
         object.__setattr__(self, "tail_tau", check_number("MPCSettings.tail_tau", self.tail_tau,
                                                           nonneg=True))
+        object.__setattr__(self, "hold_weight", check_number("MPCSettings.hold_weight", self.hold_weight,
+                                                             nonneg=True))
         for name in ("y_span", "u_span"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, check_number(f"MPCSettings.{name}", getattr(self, name),
@@ -313,6 +329,30 @@ class MPCStep:
     slack: float = 0.0
 
 
+def holding_input(model: StateSpaceModel, x):
+    """The input that keeps the spring's temperature where it is (MPCSettings.hold_weight).
+
+    The thermal row T(k+1) = a_c T + b_c u + c_c (+ d_T, the augmented model's input disturbance)
+    solved for T(k+1) = T(k).
+
+    Parameters
+    ----------
+    model : StateSpaceModel
+        The model (an AugmentedModel's input disturbance d_T is taken from x).
+    x : array_like or casadi.SX
+        The model's state (nx,): x[0] is the spring's temperature [degC].
+
+    Returns
+    -------
+    float or casadi.SX
+        u_hold = ((1 - a_c) x[0] - c_c - d_T) / b_c [A^2] (not clipped to the supply's range).
+    """
+    th = model.thermal
+    i_dT = getattr(model, "i_dT", None)
+    d_T = x[i_dT] if i_dT is not None else 0.0
+    return ((1.0 - th.a_c) * x[0] - th.c_c - d_T) / th.b_c
+
+
 class MPCProblem:
     """The symbolic prediction shared by both solvers.
 
@@ -349,10 +389,13 @@ class MPCProblem:
         # residuals of the least-squares part of the cost (||res||^2), then the exact penalty
         if s.weights == "normalised":
             q, r_du = math.sqrt(s.Q) / s.y_span, math.sqrt(s.R) / s.u_span
-            q_f = math.sqrt(s.Q_terminal) / s.y_span
+            q_f, r_hold = math.sqrt(s.Q_terminal) / s.y_span, math.sqrt(s.hold_weight) / s.u_span
         else:
             q, r_du, q_f = math.sqrt(s.Q), math.sqrt(s.R), math.sqrt(s.Q_terminal)
+            r_hold = math.sqrt(s.hold_weight)
         res = [q * (y_plan - y_ref), r_du * du]
+        if s.hold_weight > 0:
+            res.append(r_hold * (u_cum[Nc - 1] - holding_input(model, p[:nx])))
         if s.Q_terminal > 0:
             y_ss = getattr(cm, "y_ss", None)
             y_end = y_ss(x, u_cum[Nc - 1]) if y_ss is not None else y_plan[-1]

@@ -9,6 +9,7 @@ import math
 import os
 import platform
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -376,6 +377,13 @@ def _previous_runs(out: Path) -> list:
         return []
 
 
+def _future_error(fut) -> str:
+    """One line on why a future did not finish: its exception, or that it was cancelled."""
+    if fut.status == "cancelled":
+        return "CancelledError: the task was cancelled before it ran (its cluster closed or restarted)"
+    return _error_text(fut.exception())
+
+
 def _run_on_dask(client, todo: list, save) -> None:
     """Submit the stages, then the points, costliest first, one per worker thread; collect rows.
 
@@ -397,6 +405,10 @@ def _run_on_dask(client, todo: list, save) -> None:
     cluster = getattr(client, "cluster", None)
     dealing = isinstance(cluster, LocalCluster) and getattr(cluster, "_adaptive", None) is None
 
+    # every key of this call is its own: the previous call's finally cancels its futures, and Dask
+    # may cancel a new future submitted under a key that is still being cancelled (the same setup
+    # stage is shared by every sweep of a plant), which failed whole sweeps of a tuning at random
+    token = uuid.uuid4().hex[:12]
     stage_futs: dict = {}  # stage digest -> future
     stage_of: dict = {}  # future key -> (stage digest, stage name)
     done: dict = {}  # stage digest -> its output (or _StageFailed)
@@ -415,8 +427,8 @@ def _run_on_dask(client, todo: list, save) -> None:
         ready.sort(key=lambda item: cost(item[0]), reverse=True)
         while ready and slots > 0:
             pt, outs = ready.pop(0)
-            fut = client.submit(run_point, pt.kind, pt.params, *outs, key=f"point-{pt.id}", pure=False,
-                                retries=2, priority=cost(pt))
+            fut = client.submit(run_point, pt.kind, pt.params, *outs, key=f"point-{pt.id}@{token}",
+                                pure=False, retries=2, priority=cost(pt))
             futs[fut.key] = (fut, pt)
             ac.add(fut)
             slots -= 1
@@ -425,8 +437,8 @@ def _run_on_dask(client, todo: list, save) -> None:
         keys, outs = _stage_keys(pt), []
         for i, key in enumerate(keys):
             if key is not None and key not in stage_futs:
-                fut = client.submit(run_stage, pt.kind, i, pt.params, *outs, key=f"stage-{key[:16]}-{i}",
-                                    pure=False, retries=2)
+                fut = client.submit(run_stage, pt.kind, i, pt.params, *outs,
+                                    key=f"stage-{key[:16]}-{i}@{token}", pure=False, retries=2)
                 stage_futs[key] = fut
                 stage_of[fut.key] = (key, KINDS[pt.kind].stages[i].name)
                 ac.add(fut)
@@ -441,7 +453,7 @@ def _run_on_dask(client, todo: list, save) -> None:
             if fut.key in stage_of:
                 key, name = stage_of[fut.key]
                 done[key] = (fut.result() if fut.status == "finished"
-                             else _StageFailed(name, _error_text(fut.exception())))
+                             else _StageFailed(name, _future_error(fut)))
                 still = []
                 for pt, keys in waiting:
                     if all(k is None or k in done for k in keys):
@@ -455,7 +467,7 @@ def _run_on_dask(client, todo: list, save) -> None:
                     row = fut.result()
                 else:  # the task itself failed (e.g. its workers kept dying): recorded, not raised
                     row = {"point": pt.id, "kind": pt.kind, **pt.params, "status": "error",
-                           "error": _error_text(fut.exception()), "time_wall_s": math.nan,
+                           "error": _future_error(fut), "time_wall_s": math.nan,
                            "time_cpu_s": math.nan}
                 fut.release()
                 save(row)
