@@ -292,7 +292,7 @@ def test_a_cancelled_future_is_reported_as_cancelled():
         def exception(self):
             return ValueError("bad knob\nsecond line")
 
-    assert _future_error(Cancelled()).startswith("CancelledError: the task was cancelled")
+    assert _future_error(Cancelled()).startswith("CancelledError: the task was cancelled before it finished")
     assert _future_error(Failed()) == "ValueError: bad knob"
 
 

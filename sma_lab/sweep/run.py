@@ -380,7 +380,7 @@ def _previous_runs(out: Path) -> list:
 def _future_error(fut) -> str:
     """One line on why a future did not finish: its exception, or that it was cancelled."""
     if fut.status == "cancelled":
-        return "CancelledError: the task was cancelled before it ran (its cluster closed or restarted)"
+        return "CancelledError: the task was cancelled before it finished"
     return _error_text(fut.exception())
 
 
