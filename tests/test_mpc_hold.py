@@ -9,6 +9,7 @@ from sma_lab.models.augmented import AugmentedModel
 from sma_lab.models.statespace import StateSpaceModel
 from sma_lab.params import PAPER
 from sma_lab.plants.base import PlantLimits
+from sma_lab.plants.paper import PaperPlant
 
 LIMITS = PlantLimits(u_max=1.0).with_output_range(80.6, 153.3)
 
@@ -23,12 +24,8 @@ def _inside_the_loop():
     the operators stay where the heating left them, the stiffness barely moves (119.05 -> 119.12
     N/m), so the spring sits inside its loop, between the branches."""
     m = StateSpaceModel(PAPER)
-    x = m.initial_state()
-    for _ in range(600):
-        x = m.step(x, 0.6)
-    y_hot = m.output(x)
-    for _ in range(600):
-        x = m.step(x, 0.55)
+    x = PaperPlant(m, noise=None).simulate(np.r_[np.full(600, 0.6), np.full(601, 0.55)]).x
+    y_hot, x = m.output(x[600]), x[-1]
     assert abs(m.output(x) - y_hot) < 0.2  # the dead zone: 4 degC cooler, the same stiffness
     return m, x
 
