@@ -477,6 +477,7 @@ def main(argv=None) -> int:
     except ValueError:  # not the main thread: leave signals alone
         pass
     say = f"sma-lab {args.command}"
+    from ._signals import redelivered_signals
     from .io import writes_completed
 
     writes = writes_completed()
@@ -486,7 +487,8 @@ def main(argv=None) -> int:
 
             warm()  # numba's imports now, before the long work (sma_lab.models._compiled.warm)
         try:
-            return args.func(args)
+            with redelivered_signals({KeyboardInterrupt: signal.SIGINT, Terminated: signal.SIGTERM}):
+                return args.func(args)
         except SystemError as e:
             signalled = _signal_behind(e)
             if signalled is None:

@@ -129,6 +129,142 @@ def test_deferred_signals_restore_the_handlers_and_deliver_sigterm_to_its_own_ha
         signal.signal(signal.SIGTERM, old)
 
 
+class _InterruptingConversion:
+    """casadi.DM_from_array (CasADi's callback converting a numpy argument) signalled once in its call."""
+
+    def __init__(self, real):
+        self.real, self.calls = real, 0
+
+    def __call__(self, *a, **kw):
+        self.calls += 1
+        if self.calls == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the KeyboardInterrupt is raised here, inside CasADi's conversion
+        return self.real(*a, **kw)
+
+
+def _interrupting_conversion(monkeypatch):
+    import casadi
+
+    spy = _InterruptingConversion(casadi.DM_from_array)
+    monkeypatch.setattr(casadi, "DM_from_array", spy)
+    return spy
+
+
+def test_casadi_itself_swallows_a_ctrl_c_met_while_converting_numpy(monkeypatch):
+    # why call_casadi exists: the plain call returns as if nothing happened (if CasADi one day
+    # stops swallowing it, this test says so and the wrappers can go)
+    import casadi as ca
+
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("f", [x], [2 * x])
+    spy = _interrupting_conversion(monkeypatch)
+    assert np.allclose(np.asarray(f(np.array([1.0, 2.0]))).ravel(), [2.0, 4.0])
+    assert spy.calls >= 1
+
+
+def test_call_casadi_raises_the_ctrl_c_met_while_converting_numpy(monkeypatch):
+    import casadi as ca
+
+    from sma_lab._signals import call_casadi
+
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("f", [x], [2 * x, x[0]])
+    assert [o.shape for o in call_casadi(f, np.array([1.0, 2.0]))] == [(2, 1), (1, 1)]
+    spy = _interrupting_conversion(monkeypatch)
+    with pytest.raises(KeyboardInterrupt):
+        call_casadi(f, np.array([1.0, 2.0]))
+    assert spy.calls >= 1
+
+
+@pytest.mark.parametrize("where", ["ekf_jacobian", "mpc_plan", "rti_linearisation", "build"])
+def test_a_ctrl_c_in_casadis_numpy_conversion_stops_the_controller(monkeypatch, where):
+    # the four places where sma-lab reproduce lost a Ctrl-C (1 run in ~20): the EKF's Jacobian,
+    # the MPC's plan, the RTI's linearisation, and the building of the CasADi model
+    from sma_lab.models.augmented import AugmentedModel
+    from sma_lab.params import PAPER
+
+    aug = AugmentedModel(PAPER)
+    mpc = MPC(aug) if where == "mpc_plan" else None
+    rti = RTIMPC(aug) if where == "rti_linearisation" else None
+    if where != "build":
+        aug.casadi()
+    x = aug.initial_state()
+    spy = _interrupting_conversion(monkeypatch)
+    with pytest.raises(KeyboardInterrupt):
+        if where == "ekf_jacobian":
+            aug.jacobian(x, 0.2)
+        elif where == "mpc_plan":
+            mpc._result(np.zeros(mpc.problem.nz), mpc._params(x, 0.0, 110.0), True, 1, 0.0, "")
+        elif where == "rti_linearisation":
+            rti.solve(x, 0.0, 110.0)
+        else:
+            AugmentedModel(PAPER).casadi()
+    assert spy.calls >= 1
+
+
+def test_deferred_blocks_nest_and_an_ignored_signal_stays_ignored():
+    from sma_lab import _signals
+
+    old = signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with _signals.deferred_signals() as outer:
+                with _signals.deferred_signals() as inner:
+                    os.kill(os.getpid(), signal.SIGINT)
+                    os.kill(os.getpid(), signal.SIGTERM)  # ignored: not recorded, not delivered
+                    time.sleep(0.01)
+                    assert inner == [signal.SIGINT]
+                assert outer == [signal.SIGINT]  # handed on, not yet delivered
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _busy(seconds):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        pass
+
+
+def test_a_ctrl_c_dropped_in_a_finalizer_is_delivered_again(monkeypatch):
+    # a Ctrl-C whose KeyboardInterrupt is raised in a weakref callback (the garbage collector's
+    # work, e.g. matplotlib's weak sets) is dropped by Python: seen in sma-lab reproduce as exit 0
+    import weakref
+
+    from sma_lab._signals import redelivered_signals
+
+    class Obj:
+        pass
+
+    def finalizer(ref):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # the handler raises here, inside the callback
+
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", seen.append)
+    with redelivered_signals():
+        obj = Obj()
+        ref = weakref.ref(obj, finalizer)
+        with pytest.raises(KeyboardInterrupt):
+            del obj
+            _busy(5.0)
+        assert ref() is None and seen == []  # delivered, not reported as ignored
+
+
+def test_the_finalizer_hook_passes_other_exceptions_on_and_is_removed_after(monkeypatch):
+    from sma_lab._signals import redelivered_signals
+
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", seen.append)
+    with redelivered_signals():
+        err = ValueError("from a finalizer")
+        sys.unraisablehook(type("U", (), {"exc_value": err})())
+    assert [u.exc_value for u in seen] == [err]
+    assert sys.unraisablehook == seen.append
+
+
 def test_solves_still_work_in_a_worker_thread():
     out = {}
 

@@ -44,7 +44,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .._checks import check_choice, check_int, check_number
-from .._signals import call_solver
+from .._signals import call_casadi, call_solver, deferred_signals
 from ..models.statespace import StateSpaceModel
 from ..plants.base import PlantLimits
 
@@ -452,7 +452,7 @@ class MPCProblem:
         cands = self.candidates(z_shift, float(p[-2]))
         if self._cost_many is None:  # every candidate's cost in one compiled call
             self._cost_many = self.cost_fn.map(len(cands))
-        costs = np.asarray(self._cost_many(np.column_stack(cands), p)).ravel()
+        costs = call_casadi(self._cost_many, np.column_stack(cands), p).ravel()
         i = int(np.argmin(costs))
         # keep the shifted plan unless another is clearly better (ties: the warm start wins)
         if costs[i] >= costs[0] - 1e-9 * max(1.0, abs(costs[0])):
@@ -517,11 +517,10 @@ class MPCBase:
             u = float(np.clip(u_prev, s.u_min, s.u_max))
             z = np.zeros(self.problem.nz)
             self.reset()
-        u_plan, y_plan = self.problem.plan(z, p)
+        u_plan, y_plan = call_casadi(self.problem.plan, z, p)
         slack = float(z[Nc]) if self.problem.nz > Nc else 0.0
-        return MPCStep(u, np.asarray(z[:Nc], dtype=float), np.asarray(u_plan).ravel(),
-                       np.asarray(y_plan).ravel(), bool(success), int(iterations), float(t), status,
-                       max(slack, 0.0))
+        return MPCStep(u, np.asarray(z[:Nc], dtype=float), u_plan.ravel(), y_plan.ravel(), bool(success),
+                       int(iterations), float(t), status, max(slack, 0.0))
 
 
 
@@ -535,9 +534,10 @@ class MPC(MPCBase):
 
     def __init__(self, model: StateSpaceModel, settings: MPCSettings | None = None,
                  limits: PlantLimits | None = None):
-        super().__init__(model, settings, limits)
-        self.solver = build_ipopt(self.problem, self.settings, warm=True)
-        self._cold = build_ipopt(self.problem, self.settings, warm=False)
+        with deferred_signals():  # CasADi swallows a Ctrl-C met while it converts numpy (_signals)
+            super().__init__(model, settings, limits)
+            self.solver = build_ipopt(self.problem, self.settings, warm=True)
+            self._cold = build_ipopt(self.problem, self.settings, warm=False)
 
     def solve(self, x_hat, u_prev, y_ref) -> MPCStep:
         """The input to apply now, given the estimate, the previous input and the reference.

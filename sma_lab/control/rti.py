@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
-from .._signals import call_solver
+from .._signals import call_casadi, call_solver, deferred_signals
 from ..models.statespace import StateSpaceModel
 from ..plants.base import PlantLimits
 from .mpc import MPCBase, MPCSettings, MPCStep
@@ -44,7 +42,11 @@ class RTIMPC(MPCBase):
                  limits: PlantLimits | None = None, qp_solver: str = "daqp"):
         if qp_solver not in self.QP_SOLVERS:
             raise ValueError(f"qp_solver must be one of {self.QP_SOLVERS}, got {qp_solver!r}")
-        super().__init__(model, settings, limits)
+        with deferred_signals():  # CasADi swallows a Ctrl-C met while it converts numpy (_signals)
+            super().__init__(model, settings, limits)
+            self._build(qp_solver)
+
+    def _build(self, qp_solver: str) -> None:
         ca = self.problem.ca
         pb = self.problem
         J = ca.jacobian(pb.res, pb.z)
@@ -80,8 +82,8 @@ class RTIMPC(MPCBase):
         pb = self.problem
         t0 = time.perf_counter()
         z_bar, _ = pb.best_start(self._shifted(), p)
-        H, g, A, g0 = self._lin(z_bar, p)
-        g0 = np.asarray(g0).ravel()
+        H, g, A, g0 = call_casadi(self._lin, z_bar, p)
+        g0 = g0.ravel()
         sol, st = call_solver(self._qp, h=H, g=g, a=A, lba=pb.lbg - g0, uba=pb.ubg - g0,
                               lbx=pb.lbx - z_bar, ubx=pb.ubx - z_bar)
         t = time.perf_counter() - t0

@@ -49,6 +49,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from .._checks import check_choice, check_number
+from .._signals import call_casadi, deferred_signals
 from ..params import PAPER, Preset
 from . import hysteresis as hy
 from .statespace import StateSpaceModel
@@ -240,7 +241,7 @@ class AugmentedModel(StateSpaceModel):
         numpy.ndarray
             F (nx, nx).
         """
-        return np.asarray(self.casadi().jac_f(self._x(x), float(u)))
+        return call_casadi(self.casadi().jac_f, self._x(x), float(u))
 
     def step_and_jacobian(self, x, u):
         """(step(x, u), jacobian(x, u)): the base model's fused shortcut does not apply here.
@@ -307,22 +308,26 @@ class AugmentedModel(StateSpaceModel):
             jac_f(x, u), and nx.
         """
         if self._cas is None:
-            import casadi as ca
-
-            ops = SimpleNamespace(tanh=ca.tanh, sqrt=ca.sqrt, exp=ca.exp, max=ca.fmax, min=ca.fmin,
-                                  cat=ca.vertcat, arr=ca.DM)
-            x = ca.SX.sym("x", self.nx)
-            u = ca.SX.sym("u")
-            m = ca.SX.sym("m")
-            x_next = self._step_expr(x, u, ops)
-            z = ca.mtimes(ca.DM(self.H), x)
-            self._cas = SimpleNamespace(
-                F=ca.Function("F", [x, u], [x_next], ["x", "u"], ["x_next"]),
-                y=ca.Function("y", [x], [z[1]], ["x"], ["y"]),
-                y_ss=ca.Function("y_ss", [x, u], [self._steady_output_expr(x, u, ops)], ["x", "u"], ["y_ss"]),
-                y_tail=ca.Function("y_tail", [x, u, m], [self._steady_output_expr(x, u, ops, m)],
-                                   ["x", "u", "m"], ["y_m"]),
-                h=ca.Function("h", [x], [z], ["x"], ["z"]),
-                jac_f=ca.Function("jac_f", [x, u], [ca.jacobian(x_next, x)], ["x", "u"], ["F"]),
-                nx=self.nx)
+            with deferred_signals():  # CasADi swallows a Ctrl-C met while it converts numpy (_signals)
+                self._cas = self._build_casadi()
         return self._cas
+
+    def _build_casadi(self) -> SimpleNamespace:
+        import casadi as ca
+
+        ops = SimpleNamespace(tanh=ca.tanh, sqrt=ca.sqrt, exp=ca.exp, max=ca.fmax, min=ca.fmin,
+                              cat=ca.vertcat, arr=ca.DM)
+        x = ca.SX.sym("x", self.nx)
+        u = ca.SX.sym("u")
+        m = ca.SX.sym("m")
+        x_next = self._step_expr(x, u, ops)
+        z = ca.mtimes(ca.DM(self.H), x)
+        return SimpleNamespace(
+            F=ca.Function("F", [x, u], [x_next], ["x", "u"], ["x_next"]),
+            y=ca.Function("y", [x], [z[1]], ["x"], ["y"]),
+            y_ss=ca.Function("y_ss", [x, u], [self._steady_output_expr(x, u, ops)], ["x", "u"], ["y_ss"]),
+            y_tail=ca.Function("y_tail", [x, u, m], [self._steady_output_expr(x, u, ops, m)],
+                               ["x", "u", "m"], ["y_m"]),
+            h=ca.Function("h", [x], [z], ["x"], ["z"]),
+            jac_f=ca.Function("jac_f", [x, u], [ca.jacobian(x_next, x)], ["x", "u"], ["F"]),
+            nx=self.nx)

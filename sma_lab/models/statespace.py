@@ -15,6 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .._signals import deferred_signals
 from ..params import PAPER, Preset
 from . import hysteresis as hy
 
@@ -198,6 +199,11 @@ class StateSpaceModel:
 
 
 def _casadi_model(m: StateSpaceModel):
+    with deferred_signals():  # CasADi swallows a Ctrl-C met while it converts numpy (_signals)
+        return _build_casadi_model(m)
+
+
+def _build_casadi_model(m: StateSpaceModel):
     import casadi as ca
 
     ops = SimpleNamespace(tanh=ca.tanh, sqrt=ca.sqrt, exp=ca.exp, max=ca.fmax, min=ca.fmin)
