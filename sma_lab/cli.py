@@ -482,12 +482,13 @@ def main(argv=None) -> int:
 
     writes = writes_completed()
     try:
-        if args.command in SIMULATING:
-            from .models._compiled import warm
-
-            warm()  # numba's imports now, before the long work (sma_lab.models._compiled.warm)
         try:
+            # a handler's exception raised in a finalizer is dropped by Python: sent again (_signals)
             with redelivered_signals({KeyboardInterrupt: signal.SIGINT, Terminated: signal.SIGTERM}):
+                if args.command in SIMULATING:
+                    from .models._compiled import warm
+
+                    warm()  # numba's imports now, before the long work (sma_lab.models._compiled.warm)
                 return args.func(args)
         except SystemError as e:
             signalled = _signal_behind(e)

@@ -380,6 +380,40 @@ def test_a_ctrl_c_that_casadi_reports_as_a_system_error_still_exits_130(monkeypa
         cli.main(["reproduce", "--out", str(tmp_path / "r")])
 
 
+def _drop_a_ctrl_c_in_a_finalizer_then_work():
+    import weakref
+
+    class Obj:
+        pass
+
+    def finalizer(ref):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # the handler raises here, inside the callback, and Python drops it
+
+    obj = Obj()
+    ref = weakref.ref(obj, finalizer)
+    del obj
+    assert ref() is None
+    _busy(5.0)
+
+
+@pytest.mark.parametrize("where", ["warm", "command"])
+def test_the_command_line_stops_on_a_ctrl_c_dropped_in_a_finalizer(monkeypatch, tmp_path, capsys, where):
+    # seen in sma-lab reproduce (exit 0 after the whole run): in numba's warm-up, an import lock's
+    # weakref callback and llvmlite's ctypes callback; later, matplotlib's weak sets
+    from sma_lab import cli
+    from sma_lab.models import _compiled
+
+    ran = []
+    monkeypatch.setattr(_compiled, "warm", _drop_a_ctrl_c_in_a_finalizer_then_work if where == "warm"
+                        else lambda: None)
+    monkeypatch.setattr(cli, "_cmd_reproduce", lambda args: ran.append(1) or (
+        _drop_a_ctrl_c_in_a_finalizer_then_work() if where == "command" else 0))
+    assert cli.main(["reproduce", "--out", str(tmp_path / "r")]) == 130
+    assert capsys.readouterr().err.strip() == "sma-lab reproduce: interrupted; nothing was written"
+    assert ran == ([] if where == "warm" else [1])
+
+
 def test_main_restores_the_sigterm_handler(tmp_path):
     from sma_lab.cli import main
 
