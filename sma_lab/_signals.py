@@ -9,13 +9,13 @@ Three places need it:
   carries on, and the Ctrl-C is lost. ``call_solver`` runs the call with both signals only
   recorded, and delivers them once the solver has returned, so the KeyboardInterrupt (or the
   process's SIGTERM action) happens in Python, right after the solve, where nothing catches it.
-- **Any other CasADi call on numbers** (a Jacobian for the EKF, the MPC's plan, the RTI's
-  linearisation) and the building of CasADi expressions from numpy arrays. CasADi converts a
-  numpy argument by calling back into Python (``casadi.DM_from_array``, whose bare ``except:``
-  turns a KeyboardInterrupt raised there into "not convertible"), then converts the array another
-  way and returns as if nothing happened. A Ctrl-C whose handler runs inside that callback is
-  lost: ``sma-lab reproduce`` went on to the end and exited 0 on about one Ctrl-C in twenty.
-  ``call_casadi`` evaluates a Function with the signals deferred, and the builders run inside
+- **Building CasADi expressions from numpy arrays.** CasADi converts a numpy argument by calling
+  back into Python (``casadi.DM_from_array``, whose bare ``except:`` turns a KeyboardInterrupt
+  raised there into "not convertible"), then converts the array another way and returns as if
+  nothing happened. A Ctrl-C whose handler runs inside that callback is lost: ``sma-lab
+  reproduce`` went on to the end and exited 0 on about one Ctrl-C in twenty, when every numeric
+  call converted its arguments that way. Numeric calls now run on numpy buffers, with no Python
+  inside (sma_lab._casadi_eval); the builders of the models and controllers run inside
   ``deferred_signals``.
 - **Finalizers.** A handler's KeyboardInterrupt raised while a ``__del__`` method or a weakref
   callback runs (the garbage collector runs many: matplotlib's figures, weak sets) cannot
@@ -149,26 +149,3 @@ def call_solver(solver, **args):
         sol = {k: np.asarray(v) for k, v in sol.items()}
         stats = solver.stats()
     return sol, stats
-
-
-def call_casadi(fn, *args):
-    """Evaluate a CasADi Function on numbers with Ctrl-C and SIGTERM deferred to its return.
-
-    Parameters
-    ----------
-    fn : casadi.Function
-        The function (not a solver: see call_solver).
-    *args
-        Its inputs, in order (numpy arrays, floats).
-
-    Returns
-    -------
-    numpy.ndarray or tuple of numpy.ndarray
-        Its output as a 2-D array (one output), or a tuple of them (several). A KeyboardInterrupt
-        (or the SIGTERM action) is raised instead when a signal arrived during the call.
-    """
-    with deferred_signals():
-        out = fn(*args)
-        if isinstance(out, (list, tuple)):
-            return tuple(np.asarray(o) for o in out)
-        return np.asarray(out)

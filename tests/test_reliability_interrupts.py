@@ -152,8 +152,8 @@ def _interrupting_conversion(monkeypatch):
 
 
 def test_casadi_itself_swallows_a_ctrl_c_met_while_converting_numpy(monkeypatch):
-    # why call_casadi exists: the plain call returns as if nothing happened (if CasADi one day
-    # stops swallowing it, this test says so and the wrappers can go)
+    # why numeric calls go through numpy buffers (sma_lab._casadi_eval): a plain call returns as
+    # if nothing happened (if CasADi one day stops swallowing it, this test says so)
     import casadi as ca
 
     x = ca.SX.sym("x", 2)
@@ -163,43 +163,37 @@ def test_casadi_itself_swallows_a_ctrl_c_met_while_converting_numpy(monkeypatch)
     assert spy.calls >= 1
 
 
-def test_call_casadi_raises_the_ctrl_c_met_while_converting_numpy(monkeypatch):
-    import casadi as ca
-
-    from sma_lab._signals import call_casadi
-
-    x = ca.SX.sym("x", 2)
-    f = ca.Function("f", [x], [2 * x, x[0]])
-    assert [o.shape for o in call_casadi(f, np.array([1.0, 2.0]))] == [(2, 1), (1, 1)]
-    spy = _interrupting_conversion(monkeypatch)
-    with pytest.raises(KeyboardInterrupt):
-        call_casadi(f, np.array([1.0, 2.0]))
-    assert spy.calls >= 1
-
-
-@pytest.mark.parametrize("where", ["ekf_jacobian", "mpc_plan", "rti_linearisation", "build"])
-def test_a_ctrl_c_in_casadis_numpy_conversion_stops_the_controller(monkeypatch, where):
-    # the four places where sma-lab reproduce lost a Ctrl-C (1 run in ~20): the EKF's Jacobian,
-    # the MPC's plan, the RTI's linearisation, and the building of the CasADi model
+@pytest.mark.parametrize("where", ["ekf_jacobian", "mpc_plan", "mpc_solve", "rti_solve"])
+def test_numeric_calls_enter_no_python_where_casadi_could_drop_a_ctrl_c(monkeypatch, where):
+    # the places where sma-lab reproduce lost a Ctrl-C (1 run in ~20): the EKF's Jacobian and the
+    # MPC's plan; a solve converts nothing either (its Ctrl-C is deferred by call_solver)
     from sma_lab.models.augmented import AugmentedModel
     from sma_lab.params import PAPER
 
     aug = AugmentedModel(PAPER)
-    mpc = MPC(aug) if where == "mpc_plan" else None
-    rti = RTIMPC(aug) if where == "rti_linearisation" else None
-    if where != "build":
-        aug.casadi()
+    mpc = MPC(aug) if where.startswith("mpc") else None
+    rti = RTIMPC(aug) if where == "rti_solve" else None
     x = aug.initial_state()
+    aug.jacobian(x, 0.2)  # built before the spy: building converts numpy (deferred, next test)
+    spy = _interrupting_conversion(monkeypatch)
+    if where == "ekf_jacobian":
+        aug.jacobian(x, 0.2)
+    elif where == "mpc_plan":
+        mpc._result(np.zeros(mpc.problem.nz), mpc._params(x, 0.0, 110.0), True, 1, 0.0, "")
+    elif where == "mpc_solve":
+        assert mpc.solve(x, 0.0, 110.0).success
+    else:
+        assert rti.solve(x, 0.0, 110.0).success
+    assert spy.calls == 0
+
+
+def test_a_ctrl_c_while_the_casadi_model_is_built_stops_the_build(monkeypatch):
+    from sma_lab.models.augmented import AugmentedModel
+    from sma_lab.params import PAPER
+
     spy = _interrupting_conversion(monkeypatch)
     with pytest.raises(KeyboardInterrupt):
-        if where == "ekf_jacobian":
-            aug.jacobian(x, 0.2)
-        elif where == "mpc_plan":
-            mpc._result(np.zeros(mpc.problem.nz), mpc._params(x, 0.0, 110.0), True, 1, 0.0, "")
-        elif where == "rti_linearisation":
-            rti.solve(x, 0.0, 110.0)
-        else:
-            AugmentedModel(PAPER).casadi()
+        AugmentedModel(PAPER).casadi()
     assert spy.calls >= 1
 
 

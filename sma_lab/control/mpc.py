@@ -43,8 +43,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .._casadi_eval import NumericFunction
 from .._checks import check_choice, check_int, check_number
-from .._signals import call_casadi, call_solver, deferred_signals
+from .._signals import call_solver, deferred_signals
 from ..models.statespace import StateSpaceModel
 from ..plants.base import PlantLimits
 
@@ -421,7 +422,7 @@ class MPCProblem:
         self.ubg = np.r_[np.full(Nc, s.u_max), np.full(n_y, s.y_max), np.full(n_y, np.inf)]
         self.lbx = np.r_[np.full(Nc, s.du_min), [0.0] * (nz - Nc)]
         self.ubx = np.r_[np.full(Nc, s.du_max), [np.inf] * (nz - Nc)]
-        self.plan = ca.Function("plan", [z, p], [u_plan, y_plan])
+        self.plan = NumericFunction(ca.Function("plan", [z, p], [u_plan, y_plan]))
         self.cost_fn = ca.Function("cost", [z, p], [self.cost])
         self.u_min, self.u_max, self.du_min, self.du_max = s.u_min, s.u_max, s.du_min, s.du_max
         self.start_candidates = s.start_candidates
@@ -451,8 +452,8 @@ class MPCProblem:
             return np.asarray(z_shift, dtype=float), True
         cands = self.candidates(z_shift, float(p[-2]))
         if self._cost_many is None:  # every candidate's cost in one compiled call
-            self._cost_many = self.cost_fn.map(len(cands))
-        costs = call_casadi(self._cost_many, np.column_stack(cands), p).ravel()
+            self._cost_many = NumericFunction(self.cost_fn.map(len(cands)))
+        costs = self._cost_many(np.column_stack(cands), p).ravel()
         i = int(np.argmin(costs))
         # keep the shifted plan unless another is clearly better (ties: the warm start wins)
         if costs[i] >= costs[0] - 1e-9 * max(1.0, abs(costs[0])):
@@ -499,25 +500,29 @@ class MPCBase:
         x_hat = np.asarray(x_hat, dtype=float)
         if x_hat.shape != (self.model.nx,) or not np.all(np.isfinite(x_hat)):
             raise ValueError(f"x_hat must be a finite vector of shape ({self.model.nx},)")
-        return np.r_[x_hat, check_number("u_prev", u_prev), check_number("y_ref", y_ref)]
+        # np.concatenate, not np.r_: np.r_ parses its index each call (~10 us a step here)
+        return np.concatenate((x_hat, (check_number("u_prev", u_prev), check_number("y_ref", y_ref))))
 
     def _shifted(self):
         """The previous plan moved one sample ahead (last increment 0), slack reset to 0."""
         Nc = self.problem.Nc
-        return np.r_[self._z[1:Nc], 0.0, np.zeros(self.problem.nz - Nc)]
+        z = np.zeros(self.problem.nz)
+        z[:Nc - 1] = self._z[1:Nc]
+        return z
 
     def _result(self, z, p, success, iterations, t, status) -> MPCStep:
         s = self.settings
         Nc = self.problem.Nc
         u_prev = p[self.model.nx]
         if success:
-            # IPOPT relaxes bounds by ~1e-8; clip so the applied input meets them exactly
-            u = float(np.clip(u_prev + np.clip(z[0], s.du_min, s.du_max), s.u_min, s.u_max))
+            # IPOPT relaxes bounds by ~1e-8; clip so the applied input meets them exactly (plain
+            # floats: np.clip on scalars costs ~3 us a call here)
+            u = min(max(float(u_prev) + min(max(float(z[0]), s.du_min), s.du_max), s.u_min), s.u_max)
         else:  # safe input: hold the previous one (clipped), start the next solve cold
-            u = float(np.clip(u_prev, s.u_min, s.u_max))
+            u = min(max(float(u_prev), s.u_min), s.u_max)
             z = np.zeros(self.problem.nz)
             self.reset()
-        u_plan, y_plan = call_casadi(self.problem.plan, z, p)
+        u_plan, y_plan = self.problem.plan(z, p)
         slack = float(z[Nc]) if self.problem.nz > Nc else 0.0
         return MPCStep(u, np.asarray(z[:Nc], dtype=float), u_plan.ravel(), y_plan.ravel(), bool(success),
                        int(iterations), float(t), status, max(slack, 0.0))
@@ -536,8 +541,9 @@ class MPC(MPCBase):
                  limits: PlantLimits | None = None):
         with deferred_signals():  # CasADi swallows a Ctrl-C met while it converts numpy (_signals)
             super().__init__(model, settings, limits)
-            self.solver = build_ipopt(self.problem, self.settings, warm=True)
-            self._cold = build_ipopt(self.problem, self.settings, warm=False)
+            # on numpy buffers (sma_lab._casadi_eval): a call converts nothing
+            self.solver = NumericFunction(build_ipopt(self.problem, self.settings, warm=True))
+            self._cold = NumericFunction(build_ipopt(self.problem, self.settings, warm=False))
 
     def solve(self, x_hat, u_prev, y_ref) -> MPCStep:
         """The input to apply now, given the estimate, the previous input and the reference.

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import time
 
-from .._signals import call_casadi, call_solver, deferred_signals
+from .._casadi_eval import NumericFunction
+from .._signals import call_solver, deferred_signals
 from ..models.statespace import StateSpaceModel
 from ..plants.base import PlantLimits
 from .mpc import MPCBase, MPCSettings, MPCStep
@@ -54,12 +55,13 @@ class RTIMPC(MPCBase):
         H = 2 * ca.mtimes(J.T, J) + 1e-9 * ca.SX.eye(pb.nz)
         g = 2 * ca.mtimes(J.T, pb.res) + ca.gradient(pb.lin_cost, pb.z)
         # everything the QP needs in one compiled call: (H, g, A, g(z_bar))
-        self._lin = ca.Function("rti_lin", [pb.z, pb.p], [ca.densify(H), ca.densify(g), ca.densify(Jg),
-                                                          pb.g])
+        self._lin = NumericFunction(ca.Function("rti_lin", [pb.z, pb.p],
+                                                [ca.densify(H), ca.densify(g), ca.densify(Jg), pb.g]))
         qp_opts = {"error_on_fail": False, **_QP_QUIET[qp_solver]}
         nz = pb.nz
-        self._qp = ca.conic("rti_qp", qp_solver, {"h": ca.Sparsity.dense(nz, nz),
-                                                  "a": ca.Sparsity.dense(pb.lbg.size, nz)}, qp_opts)
+        self._qp = NumericFunction(ca.conic("rti_qp", qp_solver, {"h": ca.Sparsity.dense(nz, nz),
+                                                                  "a": ca.Sparsity.dense(pb.lbg.size, nz)},
+                                            qp_opts))
 
     def solve(self, x_hat, u_prev, y_ref) -> MPCStep:
         """One real-time iteration from the shifted previous plan (arguments as MPC.solve).
@@ -82,7 +84,7 @@ class RTIMPC(MPCBase):
         pb = self.problem
         t0 = time.perf_counter()
         z_bar, _ = pb.best_start(self._shifted(), p)
-        H, g, A, g0 = call_casadi(self._lin, z_bar, p)
+        H, g, A, g0 = self._lin(z_bar, p)
         g0 = g0.ravel()
         sol, st = call_solver(self._qp, h=H, g=g, a=A, lba=pb.lbg - g0, uba=pb.ubg - g0,
                               lbx=pb.lbx - z_bar, ubx=pb.ubx - z_bar)

@@ -48,8 +48,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .._casadi_eval import NumericFunction
 from .._checks import check_choice, check_number
-from .._signals import call_casadi, deferred_signals
+from .._signals import deferred_signals
 from ..params import PAPER, Preset
 from . import hysteresis as hy
 from .statespace import StateSpaceModel
@@ -114,7 +115,7 @@ class AugmentedModel(StateSpaceModel):
         self.H[1, 1:self.n_base] = self.p
         if self.i_dy is not None:
             self.H[1, self.i_dy] = 1.0
-        self._cas = None
+        self._cas = self._jac = None
 
     # --- the one definition -----------------------------------------------------------------------
     def _step_expr(self, x, u, ops):
@@ -241,7 +242,9 @@ class AugmentedModel(StateSpaceModel):
         numpy.ndarray
             F (nx, nx).
         """
-        return call_casadi(self.casadi().jac_f, self._x(x), float(u))
+        if self._jac is None:  # on numpy buffers: 7 us a call instead of 58 (sma_lab._casadi_eval)
+            self._jac = NumericFunction(self.casadi().jac_f)
+        return self._jac(self._x(x), float(u))
 
     def step_and_jacobian(self, x, u):
         """(step(x, u), jacobian(x, u)): the base model's fused shortcut does not apply here.
