@@ -1,6 +1,6 @@
 """Ctrl-C (SIGINT) and SIGTERM held back over a short block, then delivered: nothing swallows them.
 
-Three places need it:
+Four places need it:
 
 - **Solver calls.** CasADi polls Python's signal handlers while IPOPT iterates (its interrupt
   check calls PyErr_CheckSignals), catches the KeyboardInterrupt the default handler raises and
@@ -12,10 +12,10 @@ Three places need it:
 - **Building CasADi expressions from numpy arrays.** CasADi converts a numpy argument by calling
   back into Python (``casadi.DM_from_array``, whose bare ``except:`` turns a KeyboardInterrupt
   raised there into "not convertible"), then converts the array another way and returns as if
-  nothing happened. A Ctrl-C whose handler runs inside that callback is lost: ``sma-lab
-  reproduce`` went on to the end and exited 0 on about one Ctrl-C in twenty, when every numeric
-  call converted its arguments that way. Numeric calls now run on numpy buffers, with no Python
-  inside (sma_lab._casadi_eval); the builders of the models and controllers run inside
+  nothing happened. A Ctrl-C whose handler runs inside that callback is lost (a ``sma-lab
+  reproduce`` whose numeric calls converted their arguments that way ran on to the end and exited
+  0 on about one Ctrl-C in twenty). Numeric calls run on numpy buffers, with no Python inside
+  (sma_lab._casadi_eval); the builders of the models and controllers run inside
   ``deferred_signals``.
 - **Finalizers.** A handler's KeyboardInterrupt raised while a ``__del__`` method or a weakref
   callback runs (the garbage collector runs many: matplotlib's figures, weak sets) cannot
