@@ -304,7 +304,9 @@ def test_sigint_during_reproduce_control_exits_130_and_keeps_results_json(tmp_pa
     (out / "control_figure12_paper.png").write_bytes(b"an earlier figure")
     (out / "report.html").write_text("an earlier report")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    proc = _start(["reproduce", "--out", str(out), "--quick", "--section", "control"], tmp_path)
+    # the full section (minutes long), not --quick: on a fast host a quick section could end before
+    # the signal, and the run must be stopped, not finished
+    proc = _start(["reproduce", "--out", str(out), "--section", "control"], tmp_path)
     _wait_for_line(proc, "section control")
     time.sleep(8.0)  # into the closed-loop runs (PID tuning, then the EKF-MPC's solves)
     proc.send_signal(signal.SIGINT)
