@@ -82,10 +82,11 @@ def _kernels():
 def warm() -> bool:
     """Import numba and load (or compile) both kernels now, on a few numbers.
 
-    Why: the first call imports some hundred modules. A Ctrl-C or SIGTERM that arrives while
-    Python runs one of the import system's internal callbacks is printed as "Exception ignored"
-    and lost, and the command runs on to the end. A command that will simulate calls this before
-    its long work starts, so that window lies at its start, not in the middle (sma_lab.cli).
+    Why: the first call imports some hundred modules and loads compiled code. A Ctrl-C or SIGTERM
+    whose exception Python raises in one of the import system's callbacks (or llvmlite's ctypes
+    callback) is dropped there as "Exception ignored"; the command line sends such a signal again
+    (sma_lab._signals.redelivered_signals). A command that will simulate calls this before its
+    long work starts, so that this work lies at its start, not in the middle (sma_lab.cli).
 
     Returns
     -------
