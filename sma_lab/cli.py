@@ -514,6 +514,18 @@ def main(argv=None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        _forget_handled_interrupts()
+
+
+def _forget_handled_interrupts() -> None:
+    """Clear CPython's "unhandled KeyboardInterrupt" flag, which a handled Ctrl-C can leave set.
+
+    CPython (3.11) sets the flag whenever a KeyboardInterrupt leaves code that eval() or exec() ran
+    from a string (numpy.f2py's import evaluates several), even when a caller handles it, and
+    ``python -m sma_lab.cli`` then ends the process by SIGINT instead of with the status returned
+    (the installed ``sma-lab`` script exits before the flag is read). Evaluating a string resets it.
+    """
+    eval("None")  # resets the flag on entry, and None raises nothing that would set it again
 
 
 if __name__ == "__main__":

@@ -410,6 +410,25 @@ def test_the_command_line_stops_on_a_ctrl_c_dropped_in_a_finalizer(monkeypatch, 
     assert ran == ([] if where == "warm" else [1])
 
 
+def test_python_m_exits_130_after_a_ctrl_c_that_left_an_eval(tmp_path):
+    # CPython marks a KeyboardInterrupt leaving eval()'d code (numpy.f2py's import evaluates
+    # strings) as unhandled even when main handles it; `python -m` then died by SIGINT (-2 here),
+    # after printing the interrupted line, on about one Ctrl-C in eight during numba's warm-up
+    (tmp_path / "interrupt_in_eval.py").write_text(
+        "import sys\n"
+        "from sma_lab import cli\n"
+        "def interrupted_in_an_eval(args):\n"
+        "    eval('(_ for _ in ()).throw(KeyboardInterrupt)')\n"
+        "cli._cmd_reproduce = interrupted_in_an_eval\n"
+        "if __name__ == '__main__':\n"
+        "    sys.exit(cli.main(['reproduce', '--out', sys.argv[1]]))\n")
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{ROOT}"}
+    proc = subprocess.run([sys.executable, "-m", "interrupt_in_eval", str(tmp_path / "r")], cwd=tmp_path,
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip() == "sma-lab reproduce: interrupted; nothing was written"
+
+
 def test_main_restores_the_sigterm_handler(tmp_path):
     from sma_lab.cli import main
 
