@@ -145,7 +145,8 @@ def call_solver(solver, **args):
     """
     with deferred_signals():
         sol = solver(**args)
-        # converted here too: a Ctrl-C inside DM.__array__ comes out as a SystemError, not an interrupt
+        # a plain CasADi solver returns DMs: converted inside the block, since a Ctrl-C inside
+        # DM.__array__ comes out as a SystemError (a NumericFunction's arrays pass unchanged)
         sol = {k: np.asarray(v) for k, v in sol.items()}
         stats = solver.stats()
     return sol, stats

@@ -136,9 +136,9 @@ MPC_AXES = (
 # The hold term's weight in the structures that have it (MPCSettings.hold_weight, normalised like R).
 # A tie-breaker must not outweigh an error the loop should correct: crossing a dead zone can take half
 # the input range held, and that must cost less than a 0.3 N/m error (the steady-error goal) over the
-# horizon, Q Np (0.3 / y_span)^2 with y_span ~ 74 N/m: hold_weight (1/2)^2 <= 2.5e-4. At 0.1 it held
-# the thick wire 1.2 N/m off a level and slowed the default rig's climb to its saturated top
-# (docs/control_scores.md, "A hold term").
+# horizon, Q Np (0.3 / y_span)^2 = 15 (0.3 / 74)^2 = 2.5e-4: hold_weight x (1/2)^2 <= 2.5e-4, so
+# hold_weight <= 1e-3. At 0.1 it held the thick wire 1.2 N/m off a level and slowed the default
+# rig's climb to its saturated top (docs/control_scores.md, "A hold term").
 HOLD_WEIGHT = 1e-3
 # The EKF-MPC's structures, each searched over MPC_AXES, the best after the confirmation round
 # kept: the cost without and with its tail after the horizon (MPCSettings.tail_tau, in thermal
