@@ -153,6 +153,11 @@ MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0},
                   {"tail_tau": 0.0, "Nc": 5}, {"tail_tau": 3.0, "Nc": 5},
                   {"tail_tau": 0.0, "hold_weight": HOLD_WEIGHT},
                   {"tail_tau": 0.0, "Nc": 5, "hold_weight": HOLD_WEIGHT})
+# Not a structure: the power term (MPCSettings.input_weight). Searched as two more structures on
+# 12-23 it was kept for paper mode and the slow sensor, and on the slow sensor's Table 5 it left a
+# 1.06 N/m steady error: a cost on the input moves the loop's steady state off the reference
+# wherever the model puts the stiffness's sensitivity to the input near zero, which an identified
+# model does at the wrong temperature (docs/control_scores.md, "A power term").
 
 
 def spaces(setup, quick: bool = False) -> dict:

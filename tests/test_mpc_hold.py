@@ -79,3 +79,34 @@ def test_hold_weight_is_checked_and_a_sweep_knob():
     p = _resolve(sweep.KINDS["closed_loop"], {"plant": "paper", "controller": "EKF-MPC", "hold_weight": 0.3},
                  "test", set())
     assert sweep.make_controller(p, paper_setup()).settings.hold_weight == 0.3
+
+
+def test_inside_the_dead_zone_the_power_term_lowers_the_held_input():
+    """MPCSettings.input_weight: among the held inputs that leave the stiffness where it is, the
+    least power. From the spring held still inside its loop, without the term the plan holds the
+    input it has; with the protocol's weight it lowers the held input by more than 0.05 A^2 without
+    first heating, and the predicted stiffness stays within 0.05 N/m of the level."""
+    m, x = _inside_the_loop()
+    y = m.output(x)
+    u_hold = float(holding_input(m, x))
+    plain = MPC(m, _settings(0.0), LIMITS).solve(x, u_hold, y)
+    low = MPC(m, _settings(0.0).with_(input_weight=1e-3), LIMITS).solve(x, u_hold, y)
+    assert plain.success and low.success
+    assert plain.u_plan[-1] == pytest.approx(u_hold, abs=2e-3)
+    assert low.u_plan[-1] < u_hold - 0.05
+    assert np.all(low.u_plan <= u_hold + 1e-3)
+    for st in (plain, low):
+        assert np.max(np.abs(st.y_plan - y)) < 0.05
+
+
+def test_input_weight_is_checked_and_a_sweep_knob():
+    with pytest.raises(ValueError, match="input_weight"):
+        MPCSettings(input_weight=-1e-3)
+    from sma_lab import sweep
+    from sma_lab.pipeline import paper_setup
+    from sma_lab.sweep.points import _resolve
+
+    assert sweep.KINDS["closed_loop"].knobs["input_weight"].default == 0.0
+    point = {"plant": "paper", "controller": "EKF-MPC", "input_weight": 2e-3}
+    p = _resolve(sweep.KINDS["closed_loop"], point, "test", set())
+    assert sweep.make_controller(p, paper_setup()).settings.input_weight == 2e-3

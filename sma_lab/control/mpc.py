@@ -112,6 +112,17 @@ class MPCSettings:
         also a bet on the next step (a spring left to cool towards its cooling branch answers the
         next cooling step sooner), so it is a structure the tuning protocol tries per plant
         (sma_lab.tuning_protocol.MPC_STRUCTURES; docs/control_scores.md, "A hold term").
+    input_weight : float
+        Weight (same units as R; default 0: none) on the plan's final, held input above u_min,
+        squared: the heating power the plan leaves on. Why: at a saturated level, or inside a
+        hysteresis loop, many held inputs give the same stiffness, and the tracking cost lets the
+        spring sit hotter than the level needs; a spring kept hot answers the next cooling step
+        late (the cooling is passive). Among the inputs the tracking cannot tell apart, the term
+        picks the least power. Not offset-free: wherever the model's stiffness barely answers the
+        held input (a dead zone, placed by an identified model where the plant's is not) the term
+        outweighs the tracking and the loop rests off the reference (the slow-sensor rig 1.4-2.6
+        N/m below two levels at 1e-3), so it is no structure of the tuning protocol
+        (docs/control_scores.md, "A power term").
     u_min, u_max : float or None
         Input bounds [A^2]; None (default): the plant's supply range (PlantLimits.u_min, u_max),
         [0, 1] for the paper's 1 A supply that can only heat.
@@ -163,6 +174,7 @@ class MPCSettings:
     Q_terminal: float = 0.0
     tail_tau: float = 0.0
     hold_weight: float = 0.0
+    input_weight: float = 0.0
     u_min: float | None = None
     u_max: float | None = None
     du_min: float | None = None
@@ -206,6 +218,8 @@ class MPCSettings:
                                                           nonneg=True))
         object.__setattr__(self, "hold_weight", check_number("MPCSettings.hold_weight", self.hold_weight,
                                                              nonneg=True))
+        object.__setattr__(self, "input_weight", check_number("MPCSettings.input_weight", self.input_weight,
+                                                              nonneg=True))
         for name in ("y_span", "u_span"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, check_number(f"MPCSettings.{name}", getattr(self, name),
@@ -391,12 +405,15 @@ class MPCProblem:
         if s.weights == "normalised":
             q, r_du = math.sqrt(s.Q) / s.y_span, math.sqrt(s.R) / s.u_span
             q_f, r_hold = math.sqrt(s.Q_terminal) / s.y_span, math.sqrt(s.hold_weight) / s.u_span
+            r_in = math.sqrt(s.input_weight) / s.u_span
         else:
             q, r_du, q_f = math.sqrt(s.Q), math.sqrt(s.R), math.sqrt(s.Q_terminal)
-            r_hold = math.sqrt(s.hold_weight)
+            r_hold, r_in = math.sqrt(s.hold_weight), math.sqrt(s.input_weight)
         res = [q * (y_plan - y_ref), r_du * du]
         if s.hold_weight > 0:
             res.append(r_hold * (u_cum[Nc - 1] - holding_input(model, p[:nx])))
+        if s.input_weight > 0:
+            res.append(r_in * (u_cum[Nc - 1] - s.u_min))
         if s.Q_terminal > 0:
             y_ss = getattr(cm, "y_ss", None)
             y_end = y_ss(x, u_cum[Nc - 1]) if y_ss is not None else y_plan[-1]
