@@ -155,9 +155,14 @@ MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0},
                   {"tail_tau": 0.0, "Nc": 5, "hold_weight": HOLD_WEIGHT})
 # Not a structure: the power term (MPCSettings.input_weight). Searched as two more structures on
 # 12-23 it was kept for paper mode and the slow sensor, and on the slow sensor's Table 5 it left a
-# 1.06 N/m steady error: a cost on the input moves the loop's steady state off the reference
+# ~1 N/m steady error (0.98-1.06): a cost on the input moves the loop's steady state off the reference
 # wherever the model puts the stiffness's sensitivity to the input near zero, which an identified
 # model does at the wrong temperature (docs/control_scores.md, "A power term").
+# Not a structure either: the filter's operator noise (the sweep knob q_w_scale, 0.3 or 1 against
+# the rig's 0.1). Searched on the rigs it won the default rig's tuning by 0.02 N/m, well inside the
+# scores' spread, and on Table 5 it moved the 150 -> 120 N/m hunt from two seeds to another one
+# (7.2 N/m) instead of removing it; the hunt itself appears or not with a 1e-8 change of the
+# identified model (docs/control_scores.md, "The filter's operator noise").
 
 
 def spaces(setup, quick: bool = False) -> dict:

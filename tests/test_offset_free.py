@@ -243,3 +243,22 @@ def test_the_rigs_sgpi_is_fitted_against_the_springs_temperature_and_holds_at_an
     y = model_for(p.hysteresis, p.n_ops, p.eps).simulate(held.truth["T_degC"])
     assert np.sqrt(np.mean((y[start:] - k[start:]) ** 2)) < 5.0  # a fit against the reading: 10.9 N/m
     assert pipeline.mpc_defaults(pipeline.rig_setup())["drive"] == "next"
+
+
+def test_the_filters_operator_noise_is_a_sweep_knob_that_reaches_the_filter():
+    """q_w_scale: a factor on the operators' process noise std in the EKF-MPC's filter (unset: the
+    pipeline's, 1 in paper mode, MPC_Q_W_SCALE_RIG on a rig); the disturbance state keeps its own."""
+    from sma_lab.sweep.points import _resolve
+
+    kind = sweep.KINDS["closed_loop"]
+    setup = pipeline.paper_setup()
+    point = {"plant": "paper", "controller": "EKF-MPC"}
+    unset = sweep.make_controller(_resolve(kind, point, "t", set()), setup)
+    ctrl = sweep.make_controller(_resolve(kind, {**point, "q_w_scale": 0.3}, "t", set()), setup)
+    assert unset.q_w_scale == 1.0 and ctrl.q_w_scale == 0.3
+    n = 1 + setup.preset.n_ops  # T and the operators; the disturbance states follow
+    np.testing.assert_allclose(ctrl.ekf.Q[1:n, 1:n], 0.09 * unset.ekf.Q[1:n, 1:n])
+    np.testing.assert_allclose(ctrl.ekf.Q[0, 0], unset.ekf.Q[0, 0])
+    np.testing.assert_allclose(ctrl.ekf.Q[n:, n:], unset.ekf.Q[n:, n:])
+    with pytest.raises(ValueError, match="q_w_scale"):
+        _resolve(kind, {**point, "q_w_scale": -1.0}, "t", set())

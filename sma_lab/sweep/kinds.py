@@ -163,7 +163,7 @@ def make_controller(p: dict, setup, tuning=None):
                                      weights=p.get("weights", "normalised"))
         solver = "ipopt" if name == "EKF-MPC" else "rti"
         kw = mpc_defaults(setup, settings, solver=solver)
-        for knob in ("disturbance", "q_d", "drive"):
+        for knob in ("disturbance", "q_d", "drive", "q_w_scale"):
             if p.get(knob) is not None:
                 kw[knob] = p[knob]
         # the pipeline's filter noise (pipeline.mpc_noise: on a rig with a disturbance state, R_a is the
@@ -244,6 +244,9 @@ for _k in (
     Knob("drive", _UNSET, _opt(_choice("current", "next", "sensor")), "method",
          "temperature driving the model's operators: T(k), T(k+1) or the sensor's T_tc(k+1) "
          "(unset: the pipeline's, 'current' in paper mode, 'next' on a rig)", _is_mpc),
+    Knob("q_w_scale", _UNSET, _opt(_num(positive=True)), "method",
+         "EKF-MPC filter's operator process noise, a factor on the paper's Q_c std [-] (unset: the "
+         "pipeline's, 1 in paper mode, 0.1 on a rig)", _is_mpc),
     Knob("eps", 1e-3, _eps, "method", "SGPI smoothing of the controller's model [-]", _has_model),
     Knob("Kp", _UNSET, _opt(_num()), "method", "PID gain [A^2 per N/m] (unset: tuned on the plant)", _is_pid),
     Knob("Ti", _UNSET, _opt(_num(positive=True)), "method", "PID integral time [s] (unset: tuned)", _is_pid),
