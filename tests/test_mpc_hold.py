@@ -84,8 +84,8 @@ def test_hold_weight_is_checked_and_a_sweep_knob():
 def test_inside_the_dead_zone_the_power_term_lowers_the_held_input():
     """MPCSettings.input_weight: among the held inputs that leave the stiffness where it is, the
     least power. From the spring held still inside its loop, without the term the plan holds the
-    input it has; with the protocol's weight it lowers the held input by more than 0.05 A^2 without
-    first heating, and the predicted stiffness stays within 0.05 N/m of the level."""
+    input it has; at a weight of 1e-3 (the hold term's bound) it lowers the held input by more than
+    0.05 A^2 without first heating, and the predicted stiffness stays within 0.05 N/m of the level."""
     m, x = _inside_the_loop()
     y = m.output(x)
     u_hold = float(holding_input(m, x))
