@@ -138,7 +138,11 @@ MPC_AXES = (
 # the input range held, and that must cost less than a 0.3 N/m error (the steady-error goal) over the
 # horizon, Q Np (0.3 / y_span)^2 = 15 (0.3 / 74)^2 = 2.5e-4: hold_weight x (1/2)^2 <= 2.5e-4, so
 # hold_weight <= 1e-3. At 0.1 it held the thick wire 1.2 N/m off a level and slowed the default
-# rig's climb to its saturated top (docs/control_scores.md, "A hold term").
+# rig's climb to its saturated top (docs/control_scores.md, "A hold term"). The bound is a static
+# argument (at a steady state of the model the held input is the holding one and the term is zero);
+# 1e-2 and 1e-1 were searched as three more structures on the rigs, the protocol would have kept
+# 1e-2 with Nc = 5 on the default rig by 0.013 N/m, and on Table 5 that traded the steady-error and
+# input-variation points for the limit cycles (docs/control_scores.md, "Heavier hold terms").
 HOLD_WEIGHT = 1e-3
 # The EKF-MPC's structures, each searched over MPC_AXES, the best after the confirmation round
 # kept: the cost without and with its tail after the horizon (MPCSettings.tail_tau, in thermal
@@ -163,6 +167,11 @@ MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0},
 # scores' spread, and on Table 5 it moved the 150 -> 120 N/m hunt from two seeds to another one
 # (7.2 N/m) instead of removing it; the hunt itself appears or not with a 1e-8 change of the
 # identified model (docs/control_scores.md, "The filter's operator noise").
+# Nor the solver's tolerance (the sweep knob tol, MPCSettings.tol): every stored tuning was made at
+# 1e-6, where most warm-started solves stop after one iteration. Searched on the default rig with
+# 1e-8 (solved to the end) the protocol picked other weights, and on Table 5 that met the
+# input-variation point on every level at 0.24 N/m more RMSE and three hunting levels
+# (docs/control_scores.md, "The solver's tolerance").
 
 
 def spaces(setup, quick: bool = False) -> dict:

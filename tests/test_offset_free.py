@@ -155,6 +155,7 @@ def test_sweep_knob_defaults_are_the_pipelines():
     s = pipeline.MPC_SETTINGS
     d = sweep.MPC_KNOB_DEFAULTS
     assert (d["Np"], d["Nc"], d["Q"], d["R"], d["tail_tau"]) == (s.Np, s.Nc, s.Q, s.R, s.tail_tau)
+    assert (d["hold_weight"], d["input_weight"], d["tol"]) == (s.hold_weight, s.input_weight, s.tol)
     assert s.weights == "normalised"
     assert d["disturbance"] == pipeline.MPC_DISTURBANCE and d["q_d"] == pipeline.MPC_Q_D
 
@@ -262,3 +263,24 @@ def test_the_filters_operator_noise_is_a_sweep_knob_that_reaches_the_filter():
     np.testing.assert_allclose(ctrl.ekf.Q[n:, n:], unset.ekf.Q[n:, n:])
     with pytest.raises(ValueError, match="q_w_scale"):
         _resolve(kind, {**point, "q_w_scale": -1.0}, "t", set())
+
+
+def test_the_solvers_tolerance_is_a_sweep_knob_that_reaches_ipopt():
+    """tol: IPOPT's stopping tolerance on the normalised cost (MPCSettings.tol; unset: 1e-6). On the
+    normalised cost a tolerance of 1e-6 stops most warm-started solves after one iteration; the
+    knob lets a sweep pose the same MPC solved to the end (docs/control_scores.md)."""
+    from sma_lab.sweep.points import _resolve
+
+    kind = sweep.KINDS["closed_loop"]
+    setup = pipeline.paper_setup()
+    point = {"plant": "paper", "controller": "EKF-MPC"}
+    unset = sweep.make_controller(_resolve(kind, point, "t", set()), setup)
+    tight = sweep.make_controller(_resolve(kind, {**point, "tol": 1e-10}, "t", set()), setup)
+    assert unset.settings.tol == pipeline.MPC_SETTINGS.tol and tight.settings.tol == 1e-10
+    x, y = unset.model.initial_state(), 85.0  # a step from rest: the plan must move
+    loose_step = unset.mpc.solve(x, 0.0, y)
+    tight_step = tight.mpc.solve(x, 0.0, y)
+    assert loose_step.success and tight_step.success
+    assert tight_step.iterations > loose_step.iterations  # IPOPT was told the tighter tolerance
+    with pytest.raises(ValueError, match="tol"):
+        _resolve(kind, {**point, "tol": 0.0}, "t", set())
