@@ -171,7 +171,10 @@ MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0},
 # 1e-6, where most warm-started solves stop after one iteration. Searched on the default rig with
 # 1e-8 (solved to the end) the protocol picked other weights, and on Table 5 that met the
 # input-variation point on every level at 0.24 N/m more RMSE and three hunting levels
-# (docs/control_scores.md, "The solver's tolerance").
+# (docs/control_scores.md, "The solver's tolerance"). Nor a linear move price (the sweep knob
+# move_l1, MPCSettings.move_l1), the dead band stated in the cost: on the default rig's tuning
+# staircase it scored 4.84 against 3.93, slowing three of its five transients (docs/control_scores.md,
+# "A linear move price").
 
 
 def spaces(setup, quick: bool = False) -> dict:

@@ -155,7 +155,8 @@ def test_sweep_knob_defaults_are_the_pipelines():
     s = pipeline.MPC_SETTINGS
     d = sweep.MPC_KNOB_DEFAULTS
     assert (d["Np"], d["Nc"], d["Q"], d["R"], d["tail_tau"]) == (s.Np, s.Nc, s.Q, s.R, s.tail_tau)
-    assert (d["hold_weight"], d["input_weight"], d["tol"]) == (s.hold_weight, s.input_weight, s.tol)
+    assert (d["hold_weight"], d["input_weight"], d["move_l1"], d["tol"]) == (s.hold_weight, s.input_weight,
+                                                                             s.move_l1, s.tol)
     assert s.weights == "normalised"
     assert d["disturbance"] == pipeline.MPC_DISTURBANCE and d["q_d"] == pipeline.MPC_Q_D
 

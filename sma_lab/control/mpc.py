@@ -112,6 +112,17 @@ class MPCSettings:
         also a bet on the next step (a spring left to cool towards its cooling branch answers the
         next cooling step sooner), so it is a structure the tuning protocol tries per plant
         (sma_lab.tuning_protocol.MPC_STRUCTURES; docs/control_scores.md, "A hold term").
+    move_l1 : float
+        Weight (default 0: none) on the moves' absolute size, sum_i |du_i| / u_span (raw weights:
+        sum_i |du_i| [1/A^2]), smoothed below MOVE_L1_SMOOTH of the input range so that the cost
+        stays twice differentiable. Why: R prices du^2, so a small correction is nearly free and a
+        large one dear; a linear price makes the plan keep its input unless a move pays for itself
+        (a dead band where the cost is flat, as an early-stopped solver gives by accident, see tol)
+        and leaves large moves cheaper than R does. It prices the input total variation that the
+        comparison scores. The real-time iteration (sma_lab.control.rti) takes its gradient
+        only: a Gauss-Newton Hessian has no curvature for it. A sweep knob, not a structure of the
+        tuning protocol: on the tuning staircase it slowed the large steps' transients more than
+        it gained (docs/control_scores.md, "A linear move price").
     input_weight : float
         Weight (same units as R; default 0: none) on the plan's final, held input above u_min,
         squared: the heating power the plan leaves on. Why: at a saturated level, or inside a
@@ -181,6 +192,7 @@ class MPCSettings:
     tail_tau: float = 0.0
     hold_weight: float = 0.0
     input_weight: float = 0.0
+    move_l1: float = 0.0
     u_min: float | None = None
     u_max: float | None = None
     du_min: float | None = None
@@ -226,6 +238,7 @@ class MPCSettings:
                                                              nonneg=True))
         object.__setattr__(self, "input_weight", check_number("MPCSettings.input_weight", self.input_weight,
                                                               nonneg=True))
+        object.__setattr__(self, "move_l1", check_number("MPCSettings.move_l1", self.move_l1, nonneg=True))
         for name in ("y_span", "u_span"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, check_number(f"MPCSettings.{name}", getattr(self, name),
@@ -302,6 +315,9 @@ class MPCSettings:
 
 
 TAIL_POINTS = 4  # the tail's quadrature points (MPCSettings.tail_tau)
+# MPCSettings.move_l1's smoothing [fraction of the input range]: |v| is replaced by sqrt(v^2 + d^2) - d,
+# quadratic below ~d (1e-3 A^2 on a 1 A supply, under the noise of a held input), linear above
+MOVE_L1_SMOOTH = 1e-3
 
 
 def tail_points(tail_tau: float, a_c: float, n: int = TAIL_POINTS) -> list:
@@ -439,6 +455,10 @@ class MPCProblem:
         self.ca, self.Nc, self.nz = ca, Nc, nz
         self.z, self.p, self.res = z, p, res
         self.lin_cost = s.slack_weight * sigma if s.soft_output else ca.SX(0)
+        if s.move_l1 > 0:  # |du| smoothed: sqrt(v^2 + d^2) - d, convex, 0 at v = 0
+            v = du / s.u_span if s.weights == "normalised" else du
+            d = MOVE_L1_SMOOTH if s.weights == "normalised" else MOVE_L1_SMOOTH * s.u_span
+            self.lin_cost = self.lin_cost + s.move_l1 * ca.sum1(ca.sqrt(v * v + d * d) - d)
         self.cost = ca.sumsqr(res) + self.lin_cost
         self.g = ca.vertcat(u_cum, y_ctl - sigma, y_ctl + sigma)
         self.lbg = np.r_[np.full(Nc, s.u_min), np.full(n_y, -np.inf), np.full(n_y, s.y_min)]

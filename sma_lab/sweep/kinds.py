@@ -18,7 +18,8 @@ MPC_CONTROLLERS = ("EKF-MPC", "EKF-RTI-MPC")
 # the pipeline's EKF-MPC defaults (sma_lab.pipeline.MPC_SETTINGS, MPC_DISTURBANCE, MPC_Q_D; a test
 # checks they agree), typed here so that building the registry imports no solver
 MPC_KNOB_DEFAULTS = {"Np": 15, "Nc": 3, "Q": 1.0, "R": 0.05, "disturbance": "output", "q_d": 0.2,
-                     "tail_tau": 0.0, "hold_weight": 0.0, "input_weight": 0.0, "tol": 1e-6}
+                     "tail_tau": 0.0, "hold_weight": 0.0, "input_weight": 0.0, "move_l1": 0.0,
+                     "tol": 1e-6}
 CONTROLLER_CHOICES = MPC_CONTROLLERS + ("PID", "Feedforward")
 
 
@@ -160,7 +161,8 @@ def make_controller(p: dict, setup, tuning=None):
         model = StateSpaceModel(replace(setup.preset, eps=p["eps"]))
         settings = pl_settings.with_(Np=p["Np"], Nc=p["Nc"], Q=p["Q"], R=p["R"], tail_tau=p["tail_tau"],
                                      hold_weight=p["hold_weight"], input_weight=p["input_weight"],
-                                     tol=p["tol"], weights=p.get("weights", "normalised"))
+                                     move_l1=p["move_l1"], tol=p["tol"],
+                                     weights=p.get("weights", "normalised"))
         solver = "ipopt" if name == "EKF-MPC" else "rti"
         kw = mpc_defaults(setup, settings, solver=solver)
         for knob in ("disturbance", "q_d", "drive", "q_w_scale"):
@@ -234,6 +236,9 @@ for _k in (
     Knob("input_weight", MPC_KNOB_DEFAULTS["input_weight"], _num(nonneg=True), "method",
          "MPC weight [-] on the held input's power above u_min, ((u - u_min)/u_span)^2 "
          "(0: none; MPCSettings.input_weight)", _is_mpc),
+    Knob("move_l1", MPC_KNOB_DEFAULTS["move_l1"], _num(nonneg=True), "method",
+         "MPC weight [-] on the moves' absolute size, sum |du|/u_span, smoothed (0: none; "
+         "MPCSettings.move_l1)", _is_mpc),
     Knob("tol", MPC_KNOB_DEFAULTS["tol"], _num(positive=True), "method",
          "MPC solver's stopping tolerance [-] (IPOPT's tol on the normalised cost; MPCSettings.tol)",
          _is_mpc),
