@@ -168,13 +168,16 @@ MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0},
 # (7.2 N/m) instead of removing it; the hunt itself appears or not with a 1e-8 change of the
 # identified model (docs/control_scores.md, "The filter's operator noise").
 # Nor the solver's tolerance (the sweep knob tol, MPCSettings.tol): every stored tuning was made at
-# 1e-6, where most warm-started solves stop after one iteration. Searched on the default rig with
-# 1e-8 (solved to the end) the protocol picked other weights, and on Table 5 that met the
-# input-variation point on every level at 0.24 N/m more RMSE and three hunting levels
-# (docs/control_scores.md, "The solver's tolerance"). Nor a linear move price (the sweep knob
-# move_l1, MPCSettings.move_l1), the dead band stated in the cost: on the default rig's tuning
-# staircase it scored 4.84 against 3.93, slowing three of its five transients (docs/control_scores.md,
-# "A linear move price").
+# 1e-6, where most warm-started solves stop after one iteration. Searched on every plant with 1e-8
+# (solved to the end) the protocol picked the stored point in paper mode and other weights on the
+# rigs, and on Table 5 no rig gained without losing an acceptance point: the default rig and the
+# thick wire met the input-variation point and hunted on more levels (the thick wire 1.29 N/m on
+# the seeds' mean of one level), the slow sensor drew level with the PI and varied its input 3.35x
+# the PI's on its last level (docs/control_scores.md, "The solver's tolerance" and "The protocol
+# at tol 1e-8").
+# Nor a linear move price (the sweep knob move_l1, MPCSettings.move_l1), the dead band stated in
+# the cost: on the default rig's tuning staircase it scored 4.84 against 3.93, slowing three of its
+# five transients (docs/control_scores.md, "A linear move price").
 
 
 def spaces(setup, quick: bool = False) -> dict:

@@ -177,8 +177,8 @@ class MPCSettings:
         its solver: at the default 1e-6 most warm-started solves on a rig stop after one
         iteration from the shifted plan, which keeps the input where the cost is flat (a dead
         zone, the noise); solved to the end (1e-9) the same weights chatter and hunt, and at
-        1e-8 the tuning protocol picks other weights (docs/control_scores.md, "The solver's
-        tolerance"). The stored tunings were made at 1e-6.
+        1e-8 the tuning protocol picks other weights on every rig (docs/control_scores.md, "The
+        solver's tolerance", "The protocol at tol 1e-8"). The stored tunings were made at 1e-6.
     """
 
     Np: int = 15
