@@ -181,6 +181,11 @@ def test_control_panel_reruns_when_a_widget_moves():
     assert not np.allclose(panel.data["records"]["EKF-MPC"].u, before)  # heavier R, other inputs
     panel.controls["tail_tau"].value = 3.0
     assert panel.updates == n + 2 and panel.data["settings"].tail_tau == 3.0
+    # no disturbance model with the tail: the paper's 12-state EKF-MPC has none; refused visibly
+    panel.controls["disturbance"].value = "none"
+    assert "needs a disturbance model" in panel.data["error"] and "records" not in panel.data
+    panel.controls["disturbance"].value = "output"
+    assert panel.data["settings"].tail_tau == 3.0 and "EKF-MPC" in panel.data["records"]
     with pytest.raises(ValueError, match="plant"):
         tracking_data(plant="lab")
     # Nc > Np is refused visibly (a message in the data and the figure), not clipped

@@ -63,6 +63,15 @@ def test_without_augmentation_it_is_the_papers_model():
     np.testing.assert_array_equal(m.H, base.H)
 
 
+def test_the_tail_without_a_disturbance_model_is_refused_with_the_knobs_named():
+    noise = pipeline.paper_setup().noise
+    with pytest.raises(ValueError, match="tail_tau = 3 needs a disturbance model"):
+        EKFMPC(StateSpaceModel(PAPER), noise, MPCSettings(tail_tau=3.0), disturbance="none")
+    # with a disturbance (the augmented model) the same settings build
+    c = EKFMPC(StateSpaceModel(PAPER), noise, MPCSettings(tail_tau=3.0), disturbance="output")
+    assert c.model.nx == 13  # the paper's 12 states and d_y
+
+
 def test_next_drive_moves_the_operators_with_the_same_samples_temperature():
     m = AugmentedModel(PAPER, "none", 0.0, "next")
     x = m.initial_state()

@@ -110,6 +110,12 @@ class EKFMPC:
         self.drive = drive if drive is not None else "current"
         self.base_model = model
         if disturbance == "none" and lag == 0 and self.drive == "current":
+            if settings is not None and settings.tail_tau > 0:
+                # the tail prices the augmented model's closed-form long-run prediction
+                raise ValueError(f"tail_tau = {settings.tail_tau:g} needs a disturbance model: with "
+                                 "disturbance 'none' (no sensor lag, drive 'current') the EKF-MPC is "
+                                 "the paper's 12-state one, which has no tail; choose a disturbance "
+                                 "or tail_tau = 0")
             self.model, self.noise = model, noise  # the paper's 12-state EKF-MPC
             self._P0 = P0
         else:

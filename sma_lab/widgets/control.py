@@ -134,7 +134,10 @@ def tracking_data(Np: int = 15, Nc: int = 3, Q: float = 1.0, R: float = 0.05, di
     setup = panel_setup(plant, seed)
     levels = pl.scaled_levels((setup.limits.y_min, setup.limits.y_max), PANEL_LEVELS)
     scenario = Scenario(levels=levels, step_s=float(step_s), Ts=setup.preset.thermal.Ts)
-    mpc = pl.make_ekf_mpc(setup, settings, disturbance=disturbance, q_d=float(q_d), solver=solver)
+    try:  # a pair of knobs the EKF-MPC refuses (e.g. no disturbance model with the tail)
+        mpc = pl.make_ekf_mpc(setup, settings, disturbance=disturbance, q_d=float(q_d), solver=solver)
+    except ValueError as exc:
+        return {"error": str(exc), "plant": plant}
     records = {"EKF-MPC": run(mpc, setup.plant_factory(), scenario)}
     if with_pid:
         records["PI"] = run(StiffnessPID(panel_pi(plant, seed), scenario.Ts, setup.limits),
