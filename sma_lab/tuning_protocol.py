@@ -129,10 +129,11 @@ def pi_start(setup) -> dict:
 # lo, hi, integer]). One knob: the control horizon Nc as a second one (3, 6, 12 around R's grid)
 # was tried and left the search path-dependent, its choice worse than the one-knob search's on the
 # thick wire (docs/control_scores.md), so Nc is a structure below (two values, each searched over
-# R); Np and the disturbance noise stay at the pipeline's defaults (Np 30 with the tail, searched in
-# paper mode only, would win there by 0.055 N/m at 1.4x the solve time; paper mode's q_d moved
-# Table 5 within the seeds' spread: docs/control_scores.md, "Paper mode: a longer horizon" and
-# "Paper mode: the output disturbance's noise").
+# R); Np and the disturbance noise stay at the pipeline's defaults (Np 30 with the tail, searched
+# on every plant, would be taken in paper mode and on the slow sensor, and on Table 5 gained 0.04
+# N/m in one and lost 0.03 and the input-variation point in the other, at 1.4x the solve time;
+# paper mode's q_d moved Table 5 within the seeds' spread: docs/control_scores.md, "A longer
+# horizon" and "Paper mode: the output disturbance's noise").
 MPC_AXES = (
     {"R": (math.sqrt(10.0), 1, 2)},
 )
