@@ -81,7 +81,9 @@ class EKFMPC:
     Hard output bounds (soft_output=False) that the model's initial output violates are refused
     here, before any run: u(k) reaches the output only from y(k+2) on and a cold spring's
     stiffness does not move for many samples, so every solve would be infeasible from the first
-    sample, the fallback would hold u = 0, and the spring would never enter the bounds.
+    sample, the fallback would hold u = 0, and the spring would never enter the bounds. So is a
+    tail (MPCSettings.tail_tau > 0) on the paper's 12-state model (disturbance 'none', no sensor
+    lag, drive 'current'): the tail prices the augmented model's long-run prediction.
     """
 
     def __init__(self, model: StateSpaceModel, noise: NoiseSpec, settings: MPCSettings | None = None,
