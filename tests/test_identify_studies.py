@@ -58,3 +58,40 @@ def test_seed_spread_needs_two_seeds(record):
     T, y = record
     with pytest.raises(ValueError, match="2 seeds"):
         ids.seed_spread(T, y, [0])
+
+
+def test_the_best_weights_recover_any_density_of_the_same_operators(record):
+    T, _ = record
+    hp = PAPER.hysteresis
+    model = SGPI(hp)
+    _, W = model.simulate(T, return_states=True)
+    p_other = np.linspace(2.0, 20.0, model.n_ops)  # a rising density, unlike eq. 12's decaying one
+    y = W @ p_other
+    out = ids.best_weights(hp, T, y)
+    assert out["weights"] == pytest.approx(p_other, rel=1e-6)
+    assert out["rmse"] < 1e-8
+    assert out["rmse_given"] > 1.0  # the exponential density cannot draw it
+
+
+def test_the_best_weights_fit_from_start_and_never_lose_to_the_given_ones(record):
+    T, y = record
+    rng = np.random.default_rng(0)
+    y_noisy = y + rng.normal(0.0, 0.5, y.size)
+    out = ids.best_weights(PAPER.hysteresis, T, y_noisy, start=100)
+    assert out["rmse"] <= out["rmse_given"] + 1e-12
+    assert out["weights"].shape == (11,) and np.all(out["weights"] >= 0)
+    # fitted on the later samples only, the first 100 do not count
+    y_bad_start = y_noisy.copy()
+    y_bad_start[:100] += 50.0
+    later = ids.best_weights(PAPER.hysteresis, T, y_bad_start, start=100)
+    assert later["weights"] == pytest.approx(out["weights"])
+
+
+def test_the_best_weights_refuse_bad_records(record):
+    T, y = record
+    with pytest.raises(ValueError, match="same length"):
+        ids.best_weights(PAPER.hysteresis, T, y[:-1])
+    with pytest.raises(ValueError, match="NaN"):
+        ids.best_weights(PAPER.hysteresis, T, np.r_[y[:-1], np.nan])
+    with pytest.raises(ValueError, match="start"):
+        ids.best_weights(PAPER.hysteresis, T, y, start=T.size)

@@ -2,6 +2,7 @@
 (no drawing), above the core and below the figures, widgets and reports.
 
 - ``estimation``: Tables 3-4, Figures 10-11, the NEES/NIS check;
-- ``identification``: the scaling valley and the spread of fits over seeds;
+- ``identification``: the scaling valley, the spread of fits over seeds, the best operator weights
+  a record allows;
 - ``control``: the spread of the Table 5 comparison over noise seeds.
 """

@@ -1,9 +1,13 @@
-"""Identifiability studies of notebook 03: the scaling valley, and the spread of fits over seeds.
+"""Identifiability studies: the scaling valley and the spread of fits over seeds (notebook 03), and
+the best operator weights a record allows (notebook 06).
 
-Both ask how well a record pins the 11 hysteresis parameters down. ``scaling_valley`` walks the
-one-dimensional valley of docs/paper_notes.md section 2 (``scaled_params``) and reports the cost
+The first two ask how well a record pins the 11 hysteresis parameters down. ``scaling_valley`` walks
+the one-dimensional valley of docs/paper_notes.md section 2 (``scaled_params``) and reports the cost
 along it; ``seed_spread`` fits the same record from several seeds and measures how much each fitted
-parameter varies, over all runs and over the runs that reached the best basin.
+parameter varies, over all runs and over the runs that reached the best basin. ``best_weights``
+asks what a model's operators can draw at all: with the envelopes and thresholds held, the output
+y = sum p_i w_i is linear in the weights, so the best non-negative weights for any record (even one
+no identification sees) are one least-squares problem, a bound on every density of those operators.
 """
 
 from __future__ import annotations
@@ -13,11 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._checks import check_eps
+from .._checks import check_eps, check_int, check_n_ops
 from ..identify.fit import fit
 from ..identify.objective import SEARCH_NAMES, Bounds, to_search
 from ..identify.refine import scaled_params
-from ..models.hysteresis import GPI, SGPI
+from ..models.hysteresis import GPI, SGPI, model_for
 from ..params import HysteresisParams
 
 
@@ -94,3 +98,54 @@ def seed_spread(T, y, seeds, *, options=None, fixed=None, bounds: Bounds | None 
     at_top = [n for n, v, lo, hi in zip(SEARCH_NAMES, best, box.low, box.high, strict=True)
               if n not in fixed_names and v >= hi - 0.01 * (hi - lo)]
     return SeedSpread(seeds, costs, P, in_best, _spread(P), _spread(P[in_best]), at_top)
+
+
+def best_weights(params: HysteresisParams, T, y, *, n_ops: int = 11, eps: float | None = 1e-3,
+                 start: int = 0) -> dict:
+    """The best non-negative operator weights for a record, the envelopes and thresholds of params held.
+
+    The operators' states w_i(k) depend on the temperature history, the envelopes and the
+    thresholds only, not on the weights, and the output is y = sum_i p_i w_i: the weights that fit
+    the record best (least squares, p_i >= 0, scipy.optimize.nnls) bound what any density of these
+    operators can do on it, the exponential one of eq. 12 included.
+
+    Parameters
+    ----------
+    params : HysteresisParams
+        The model whose envelopes (a0..a3, b0..b3) and threshold step c are kept; its own weights
+        (rho, tau) are the comparison.
+    T : array_like
+        Temperatures (K,) [degC] driving the operators from the record's start.
+    y : array_like
+        The stiffness (K,) [N/m] to fit.
+    n_ops : int
+        Number of operators.
+    eps : float or None
+        The SGPI's smoothing [operator units]; None: the exact GPI.
+    start : int
+        First sample of the fit (0 <= start < K - 1): the operators run over the whole record, the
+        weights are fitted to y[start:] (e.g. the holds after an identification run).
+
+    Returns
+    -------
+    dict
+        "weights": the best p (n_ops,) [N/m per operator unit]; "rmse": their RMSE over
+        y[start:] [N/m]; "rmse_given": the RMSE of params' own weights over the same samples [N/m].
+    """
+    from scipy.optimize import nnls
+
+    n_ops = check_n_ops(n_ops)
+    T, y = np.asarray(T, dtype=float), np.asarray(y, dtype=float)
+    if T.ndim != 1 or y.shape != T.shape or T.size < 2:
+        raise ValueError(f"T and y must be 1-D of the same length >= 2, got shapes {T.shape} and {y.shape}")
+    if not np.all(np.isfinite(y)):
+        raise ValueError("the stiffness y contains NaN or inf")
+    start = check_int("start", start, lo=0, hi=T.size - 2)
+    model = model_for(params, n_ops, None if eps is None else check_eps(eps))
+    y_given, W = model.simulate(T, return_states=True)
+    p, _ = nnls(W[start:], y[start:])
+
+    def rmse(v):
+        return float(np.sqrt(np.mean((v[start:] - y[start:]) ** 2)))
+
+    return {"weights": p, "rmse": rmse(W @ p), "rmse_given": rmse(y_given)}
