@@ -22,9 +22,10 @@ What `sma-lab tune` runs and what sma_lab.pipeline and `sma-lab reproduce` read 
   values beyond it along that axis (each extension reported), then a refinement: the
   geometric midpoints on either side of the best along every axis. The EKF-MPC's structures
   (``MPC_STRUCTURES``: its cost without and with the tail after the horizon, the control horizon
-  Nc = 3 or the paper's 5) are each searched so; each one's chosen point is then run on four more
-  seeds (``CONFIRM_SEEDS``, ``confirm``) and the structure with the lowest mean score over all
-  eight kept (each one's search and confirmation stored under "structures").
+  Nc = 3 or the paper's 5, the hold term, a heavy weight on the steady error) are each searched
+  so; each one's chosen point is then run on four more seeds (``CONFIRM_SEEDS``, ``confirm``) and
+  the structure with the lowest mean score over all eight kept (each one's search and
+  confirmation stored under "structures").
 - **Runs** go through sma_lab.sweep.tuning_table (a dask LocalCluster with --workers N, or serial;
   common random numbers across settings).
 - **Stored** as strict JSON in sma_lab/data/tuning/<plant>.json with the command that
@@ -157,10 +158,15 @@ HOLD_WEIGHT = 1e-3
 # where it is not; five moves shape a step more finely than three, at a slower solve
 # (docs/control_scores.md). A choice per plant, made by the same search and confirmation round
 # (confirm) for every plant.
+# The last two weigh the steady output's error heavily (MPCSettings.Q_terminal 300 with the tail,
+# 3000 without, against the pipeline's 3): the samples of a steady error the plan pays for, so that a
+# small error inside a dead zone is worth the move across it, as a PI's integrator finds it is
+# (docs/control_scores.md, "The steady-state weight").
 MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0},
                   {"tail_tau": 0.0, "Nc": 5}, {"tail_tau": 3.0, "Nc": 5},
                   {"tail_tau": 0.0, "hold_weight": HOLD_WEIGHT},
-                  {"tail_tau": 0.0, "Nc": 5, "hold_weight": HOLD_WEIGHT})
+                  {"tail_tau": 0.0, "Nc": 5, "hold_weight": HOLD_WEIGHT},
+                  {"tail_tau": 3.0, "Q_terminal": 300.0}, {"tail_tau": 0.0, "Q_terminal": 3000.0})
 # Not a structure: the power term (MPCSettings.input_weight). Searched as two more structures on
 # 12-23 it was kept for paper mode and the slow sensor, and on the slow sensor's Table 5 it left a
 # ~1 N/m steady error (0.98-1.06): a cost on the input moves the loop's steady state off the reference

@@ -87,7 +87,13 @@ class MPCSettings:
         hysteresis loop, a small input increase moves the stiffness only once the temperature
         has crossed the loop's dead zone, which can take longer than Np; without a terminal
         term the plan sees no gain, holds, and leaves a small steady error that a PI would
-        integrate away.
+        integrate away. Its size is how many samples of that steady error the plan pays for: at
+        the pipeline's 3 a 0.2 N/m error costs less than the move that removes it when that move
+        must cross a dead zone, and the plan keeps it (paper mode, noise-free: 150.2 N/m held at
+        150 with the spring 10 degC hotter than the PI's, so the next cooling step started late);
+        at 300-3000, about the samples a Table 5 level lasts, it does not (noise-free, the EKF-MPC
+        then comes within 0.01 N/m of the Oracle). The tuning protocol tries both as structures
+        (sma_lab.tuning_protocol.MPC_STRUCTURES; docs/control_scores.md, "The steady-state weight").
     tail_tau : float
         Length of the cost's tail beyond the horizon [thermal time constants of the model,
         tau = Ts / (1 - a_c)] (default 0: no tail). The tracking error of the transient that the

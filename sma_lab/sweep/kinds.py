@@ -18,8 +18,8 @@ MPC_CONTROLLERS = ("EKF-MPC", "EKF-RTI-MPC")
 # the pipeline's EKF-MPC defaults (sma_lab.pipeline.MPC_SETTINGS, MPC_DISTURBANCE, MPC_Q_D; a test
 # checks they agree), typed here so that building the registry imports no solver
 MPC_KNOB_DEFAULTS = {"Np": 15, "Nc": 3, "Q": 1.0, "R": 0.05, "disturbance": "output", "q_d": 0.2,
-                     "tail_tau": 0.0, "hold_weight": 0.0, "input_weight": 0.0, "move_l1": 0.0,
-                     "tol": 1e-6}
+                     "Q_terminal": 3.0, "tail_tau": 0.0, "hold_weight": 0.0, "input_weight": 0.0,
+                     "move_l1": 0.0, "tol": 1e-6}
 CONTROLLER_CHOICES = MPC_CONTROLLERS + ("PID", "Feedforward")
 
 
@@ -159,7 +159,8 @@ def make_controller(p: dict, setup, tuning=None):
     name = p["controller"]
     if name in MPC_CONTROLLERS:
         model = StateSpaceModel(replace(setup.preset, eps=p["eps"]))
-        settings = pl_settings.with_(Np=p["Np"], Nc=p["Nc"], Q=p["Q"], R=p["R"], tail_tau=p["tail_tau"],
+        settings = pl_settings.with_(Np=p["Np"], Nc=p["Nc"], Q=p["Q"], R=p["R"], Q_terminal=p["Q_terminal"],
+                                     tail_tau=p["tail_tau"],
                                      hold_weight=p["hold_weight"], input_weight=p["input_weight"],
                                      move_l1=p["move_l1"], tol=p["tol"],
                                      weights=p.get("weights", "normalised"))
@@ -227,6 +228,9 @@ for _k in (
          "MPC tracking weight [-] on ((y - y_ref)/y_span)^2 ([1/(N/m)^2] with weights='raw')", _is_mpc),
     Knob("R", MPC_KNOB_DEFAULTS["R"], _num(nonneg=True), "method",
          "MPC increment weight [-] on (du/u_span)^2 ([1/A^4] with weights='raw')", _is_mpc),
+    Knob("Q_terminal", MPC_KNOB_DEFAULTS["Q_terminal"], _num(nonneg=True), "method",
+         "MPC weight [-] on the steady output's error of the plan's held input, like Q "
+         "(MPCSettings.Q_terminal)", _is_mpc),
     Knob("tail_tau", MPC_KNOB_DEFAULTS["tail_tau"], _num(nonneg=True), "method",
          "MPC cost's tail after the horizon [thermal time constants] (0: none; MPCSettings.tail_tau)",
          _is_mpc),
