@@ -21,6 +21,7 @@ from .._checks import check_eps, check_int, check_n_ops
 from ..identify.fit import fit
 from ..identify.objective import SEARCH_NAMES, Bounds, to_search
 from ..identify.refine import scaled_params
+from ..metrics import rmse
 from ..models.hysteresis import GPI, SGPI, model_for
 from ..params import HysteresisParams
 
@@ -144,8 +145,5 @@ def best_weights(params: HysteresisParams, T, y, *, n_ops: int = 11, eps: float 
     model = model_for(params, n_ops, None if eps is None else check_eps(eps))
     y_given, W = model.simulate(T, return_states=True)
     p, _ = nnls(W[start:], y[start:])
-
-    def rmse(v):
-        return float(np.sqrt(np.mean((v[start:] - y[start:]) ** 2)))
-
-    return {"weights": p, "rmse": rmse(W @ p), "rmse_given": rmse(y_given)}
+    return {"weights": p, "rmse": rmse(y[start:], W[start:] @ p),
+            "rmse_given": rmse(y[start:], y_given[start:])}
