@@ -127,7 +127,7 @@ def _cmd_compare(args) -> int:
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
     doc = {"rig": args.rig, **compare_summary(params, seed=args.seed, quick=args.quick, seeds=args.seeds,
-                                              oracle=not args.no_oracle)}
+                                              oracle=not args.no_oracle, compiled=args.compiled)}
     atomic_write_text(out, json_text(doc), overwrite=args.force)
     avg = {n: c["average"]["rmse"] for n, c in doc["controllers"].items()}
     print("levels " + ", ".join(f"{v:g}" for v in doc["levels"]) + " N/m; average RMSE "
@@ -358,6 +358,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seeds", type=int, default=1,
                    help="noise seeds scored (seed, seed+1, ...; mean and 95%% interval; default 1)")
     c.add_argument("--no-oracle", action="store_true", help="skip the Oracle row")
+    c.add_argument("--compiled", action="store_true",
+                   help="the EKF-MPC's functions compiled by cc (the same numbers, less time per solve; "
+                        "about a minute of compiling the first time on a machine)")
     c.add_argument("--quick", action="store_true", help="10 s per level instead of 40 s")
     c.add_argument("--force", action="store_true", help="replace an existing --json file")
     c.set_defaults(func=_cmd_compare)

@@ -427,7 +427,7 @@ def mpc_noise(setup: Setup, disturbance: str = MPC_DISTURBANCE) -> NoiseSpec:
 
 def make_controllers(setup: Setup, scenario: Scenario, mpc_settings: MPCSettings | None = None,
                      pid_tuning: PIDTuning | None = None, rti: bool = False,
-                     mpc_options: dict | None = None) -> dict:
+                     mpc_options: dict | None = None, compiled: bool = False) -> dict:
     """The three controllers of Table 5 (plus EKF-RTI-MPC with rti=True) for a set-up.
 
     Parameters
@@ -445,6 +445,8 @@ def make_controllers(setup: Setup, scenario: Scenario, mpc_settings: MPCSettings
         Add the real-time-iteration MPC.
     mpc_options : dict, optional
         Overrides of the EKF-MPC's other defaults (mpc_defaults: disturbance, q_d, drive, sensors).
+    compiled : bool
+        The MPCs' functions as compiled machine code (MPCSettings.compiled).
 
     Returns
     -------
@@ -453,6 +455,8 @@ def make_controllers(setup: Setup, scenario: Scenario, mpc_settings: MPCSettings
     """
     tuning = tune_setup_pid(setup, scenario) if pid_tuning is None else pid_tuning
     opts = dict(mpc_options or {})
+    if compiled:
+        mpc_settings = (MPC_SETTINGS if mpc_settings is None else mpc_settings).with_(compiled=True)
     ctrls = {
         "EKF-MPC": make_ekf_mpc(setup, mpc_settings, **opts),
         "PID": StiffnessPID(tuning.gains, scenario.Ts, setup.limits),
@@ -511,7 +515,7 @@ def stored_tuning(setup: Setup):
 
 
 def tuned_controllers(setup: Setup, doc: dict, mpc_settings: MPCSettings | None = None,
-                      rti: bool = False) -> tuple:
+                      rti: bool = False, compiled: bool = False) -> tuple:
     """The controllers with a stored tuning's chosen points (sma_lab.tuning_protocol).
 
     Parameters
@@ -524,6 +528,8 @@ def tuned_controllers(setup: Setup, doc: dict, mpc_settings: MPCSettings | None 
         MPC settings that override the stored ones.
     rti : bool
         Add the real-time-iteration MPC (with the EKF-MPC's stored knobs).
+    compiled : bool
+        The MPCs' functions as compiled machine code (MPCSettings.compiled).
 
     Returns
     -------
@@ -540,12 +546,15 @@ def tuned_controllers(setup: Setup, doc: dict, mpc_settings: MPCSettings | None 
     zn = ziegler_nichols(start["Ku"], start["Pu"], "pi")
     g = PIDGains(ch["PID"]["Kp"], ch["PID"]["Ti"]) if "PID" in ch else zn
     tuning = PIDTuning(start["Ku"], start["Pu"], zn, g, g.Kp / zn.Kp, g.Ti / zn.Ti, 0.0, ())
-    ctrls = make_controllers(setup, setup.scenario(), mpc_settings, tuning, rti)
-    if mpc_settings is None and "EKF-MPC" in ch:
+    stored_mpc = mpc_settings is None and "EKF-MPC" in ch
+    # the MPCs built here are replaced by the stored ones below: not compiled for nothing
+    ctrls = make_controllers(setup, setup.scenario(), mpc_settings, tuning, rti,
+                             compiled=compiled and not stored_mpc)
+    if stored_mpc:
         for name in [n for n in ("EKF-MPC", "EKF-RTI-MPC") if n in ctrls]:
             p = sweep._resolve(sweep.KINDS["closed_loop"], {"plant": setup.mode, "controller": name,
                                                             **ch["EKF-MPC"]}, "stored tuning", set())
-            ctrls[name] = sweep.make_controller(p, setup)
+            ctrls[name] = sweep.make_controller(p, setup, compiled=compiled)
     if "Feedforward" in ch:
         ctrls["Feedforward"] = FeedforwardController(setup.preset, setup.limits, setup.sensors,
                                                      **feedforward_options(ch["Feedforward"], setup.sensors))
@@ -575,7 +584,8 @@ def _aggregate(per_seed: list, level: float = 0.95) -> dict:
 
 def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAULT_BAND,
             mpc_settings: MPCSettings | None = None, pid_tuning: PIDTuning | None = None,
-            rti: bool = False, seeds=None, tuning="stored", oracle=None, oracle_seeds: int = 0) -> dict:
+            rti: bool = False, seeds=None, tuning="stored", oracle=None, oracle_seeds: int = 0,
+            compiled: bool = False) -> dict:
     """Run every controller on fresh plants of the set-up, over one or several noise seeds.
 
     Parameters
@@ -601,6 +611,9 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
         Run the Oracle (with these settings) on the first ``oracle_seeds`` seeds.
     oracle_seeds : int
         Seeds the Oracle runs on (>= 1 when oracle is given).
+    compiled : bool
+        The MPCs' functions as compiled machine code (MPCSettings.compiled): the same inputs, less
+        time per solve; a problem not yet in the cache is compiled first (~30-60 s each).
 
     Returns
     -------
@@ -619,11 +632,11 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
     scenario = setup.scenario() if scenario is None else scenario
     doc = stored_tuning(setup) if isinstance(tuning, str) and tuning == "stored" else tuning
     if doc is not None and pid_tuning is None:
-        ctrls, tun = tuned_controllers(setup, doc, mpc_settings, rti)
+        ctrls, tun = tuned_controllers(setup, doc, mpc_settings, rti, compiled)
         source = f"{doc.get('path', 'a tuning document')} ({doc.get('command', '?')})"
     else:
         tun = tune_setup_pid(setup, scenario) if pid_tuning is None else pid_tuning
-        ctrls = make_controllers(setup, scenario, mpc_settings, tun, rti)
+        ctrls = make_controllers(setup, scenario, mpc_settings, tun, rti, compiled=compiled)
         source = ("the PID tuning given" if pid_tuning is not None
                   else "relay + ZN + grid fine-tune on the scored staircase "
                        "(sma_lab.control.tuning.tune_pid); MPC and feedforward at their defaults")
@@ -744,7 +757,7 @@ def oracle_rows(res: dict) -> dict:
 
 
 def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool = False, seeds: int = 1,
-                    oracle: bool = True) -> dict:
+                    oracle: bool = True, compiled: bool = False) -> dict:
     """The whole pipeline on a rig, as `sma-lab compare` writes it.
 
     Parameters
@@ -759,6 +772,8 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
         Noise seeds the controllers are scored on (>= 1).
     oracle : bool
         Run the Oracle (oracle_budget) and report every controller's distance to it.
+    compiled : bool
+        The EKF-MPC's functions as compiled machine code (MPCSettings.compiled; compare).
 
     Returns
     -------
@@ -775,7 +790,7 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
     scenario = setup.scenario(10.0 if quick else 40.0)
     o_settings, o_seeds = oracle_budget(quick)
     res = compare(setup, scenario, seeds=[seed + i for i in range(seeds)],
-                  oracle=o_settings if oracle else None, oracle_seeds=min(o_seeds, seeds))
+                  oracle=o_settings if oracle else None, oracle_seeds=min(o_seeds, seeds), compiled=compiled)
     tun = res["pid_tuning"]
     ident = identify_rig(params, seed)
     mpc_runs = [recs["EKF-MPC"] for recs in res["records_by_seed"]]

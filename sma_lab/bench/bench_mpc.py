@@ -12,6 +12,10 @@ the last input u_last (u_last+ = u), so the increment du = u - u_last can carry 
 increment bounds and the control-horizon hold (du = 0 for stages k >= Nc through a time-varying
 flag). Stage cost Q (y - y_ref)^2 + R du^2 over stages 0..Np-1 plus terminal Q (y_Np - y_ref)^2:
 the same optimum as sma_lab's cost (the stage-0 output term is a constant).
+
+Compiled rows: the same controllers with the NLP's functions compiled to machine code
+(MPCSettings.compiled: CasADi's C built by gcc -O1 once per machine, then loaded from the cache),
+and do-mpc's own compiled NLP (do_mpc's MPC.compile_nlp, gcc -O1 as well) beside them.
 """
 
 from __future__ import annotations
@@ -52,7 +56,9 @@ def _loop(model, refs, step_fn):
     return ts, float(np.sqrt(np.mean((ys - refs) ** 2)))
 
 
-def _do_mpc_controller(model: StateSpaceModel, s: MPCSettings):
+def _do_mpc_controller(model: StateSpaceModel, s: MPCSettings, compile_in: str | None = None):
+    """do-mpc's controller of the same NLP; compile_in: a folder where do-mpc compiles its NLP
+    (MPC.compile_nlp: gcc -O1, as sma_lab's compiled solver)."""
     import casadi as ca
 
     with warnings.catch_warnings():
@@ -106,6 +112,22 @@ def _do_mpc_controller(model: StateSpaceModel, s: MPCSettings):
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"\ncasadi: a numpy function", category=FutureWarning)
         mpc.setup()
+    if compile_in is not None:  # do-mpc generates and compiles in the working directory
+        import contextlib
+        import io
+        import os
+
+        import do_mpc.optimizer as opt
+
+        if not hasattr(opt, "nlpsol"):  # compile_nlp calls nlpsol without importing it (do-mpc PR #418)
+            opt.nlpsol = ca.nlpsol
+        here = os.getcwd()
+        try:
+            os.chdir(compile_in)
+            with contextlib.redirect_stdout(io.StringIO()):
+                mpc.compile_nlp(overwrite=True)
+        finally:
+            os.chdir(here)
 
     def step(x_now, u_prev, r):
         state["y_ref"] = float(r)
@@ -118,6 +140,74 @@ def _do_mpc_controller(model: StateSpaceModel, s: MPCSettings):
 
     step.started = False
     return step
+
+
+def _compiled_rows(model, s: MPCSettings, refs) -> dict:
+    """IPOPT and RTI with the NLP's functions as compiled machine code (MPCSettings.compiled);
+    build_s: the controller's construction, the compilation included when the library was not in
+    the cache yet (compiled_now)."""
+    from .._casadi_compile import compiler, last_compile_s
+
+    if compiler() is None:
+        return {k: {"skipped": "no C compiler (cc) on PATH"} for k in ("sma_lab_ipopt_compiled",
+                                                                        "sma_lab_rti_compiled")}
+    out = {}
+    for key, cls in (("sma_lab_ipopt_compiled", MPC), ("sma_lab_rti_compiled", RTIMPC)):
+        before = last_compile_s()
+        t0 = time.perf_counter()
+        ctl = cls(model, s.with_(compiled=True))
+        build = time.perf_counter() - t0
+        ts, rmse = _loop(model, refs, lambda x, u, r, c=ctl: c.solve(x, u, r).u)
+        out[key] = {**_stats(ts), "rmse": rmse, "build_s": build,
+                    "compiled_now": last_compile_s() != before}
+    return out
+
+
+def _do_mpc_compiled_rows(model, s: MPCSettings, refs, out: dict) -> dict:
+    """do-mpc with its NLP compiled (compile_nlp), against sma_lab's compiled IPOPT."""
+    import tempfile
+
+    from .._casadi_compile import compiler
+
+    if compiler() is None:
+        return {"do_mpc_compiled_make_step": {"skipped": "no C compiler (cc) on PATH"}}
+    with tempfile.TemporaryDirectory(prefix="sma-lab-do-mpc-") as tmp:
+        t0 = time.perf_counter()
+        dm = _do_mpc_controller(model, s, compile_in=tmp)
+        build = time.perf_counter() - t0
+        ts, rmse = _loop(model, refs, dm)
+    row = {"do_mpc_compiled_make_step": {**_stats(ts), "rmse": rmse, "build_s": build}}
+    if "median_ms" in out.get("sma_lab_ipopt_compiled", {}):
+        row["speedup_compiled_vs_do_mpc_compiled"] = (row["do_mpc_compiled_make_step"]["median_ms"]
+                                                      / out["sma_lab_ipopt_compiled"]["median_ms"])
+    return row
+
+
+def _table5_compiled(scenario: Scenario, plain: dict) -> dict:
+    """The Table 5 run again with the MPCs compiled (MPCSettings.compiled). Their libraries are
+    built before the clock starts (the first time on a machine: about a minute; later loaded from
+    the cache): table5_run_compiled_prepare_s. same_rmse: every controller's RMSE equals the plain
+    run's."""
+    from .._casadi_compile import compiler
+    from ..pipeline import stored_tuning, tuned_controllers
+
+    if compiler() is None:
+        return {"table5_run_compiled_s": {"skipped": "no C compiler (cc) on PATH"}}
+    setup = paper_setup()
+    t0 = time.perf_counter()
+    tuned_controllers(setup, stored_tuning(setup), compiled=True)
+    prepare = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = compare(paper_setup(), scenario, compiled=True)
+    wall = time.perf_counter() - t0
+    same = all(res["metrics"][n]["average"]["rmse"] == plain["metrics"][n]["average"]["rmse"]
+               for n in plain["metrics"])
+    st = solve_time_stats(res["records"]["EKF-MPC"])
+    return {"table5_run_compiled_s": wall, "table5_run_compiled_prepare_s": prepare,
+            "table5_run_compiled_per_controller_s": {n: r.wall_s for n, r in res["records"].items()},
+            "table5_compiled_same_rmse": same,
+            "table5_ekf_mpc_solve_compiled": {"median_ms": st["median"], "p95_ms": st["p95"],
+                                              "max_ms": st["max"], "failures": st["failures"]}}
 
 
 def run(quick: bool = False) -> dict:
@@ -141,6 +231,7 @@ def run(quick: bool = False) -> dict:
     out["sma_lab_ipopt_start_candidates"] = {**_stats(ts), "rmse": rmse}
     ts, rmse = _loop(model, refs, lambda x, u, r: rti_c.solve(x, u, r).u)
     out["sma_lab_rti_start_candidates"] = {**_stats(ts), "rmse": rmse}
+    out.update(_compiled_rows(model, s, refs))
     n_rebuild = 40 if quick else 150
     def rebuild(x, u_prev, r):  # the naive loop: build the NLP and its solver, solve cold
         pb = MPCProblem(model, s)
@@ -155,6 +246,7 @@ def run(quick: bool = False) -> dict:
         ts, rmse = _loop(model, refs, dm)
         out["do_mpc_make_step"] = {**_stats(ts), "rmse": rmse}
         out["speedup_vs_do_mpc"] = out["do_mpc_make_step"]["median_ms"] / out["sma_lab_ipopt"]["median_ms"]
+        out.update(_do_mpc_compiled_rows(model, s, refs, out))
     except ImportError as e:  # do-mpc is in the bench extra
         out["do_mpc_make_step"] = {"skipped": f"do-mpc not installed ({e})"}
     out["speedup_vs_rebuild"] = out["rebuild_every_step"]["median_ms"] / out["sma_lab_ipopt"]["median_ms"]
@@ -171,6 +263,7 @@ def run(quick: bool = False) -> dict:
                                    "failures": st["failures"],
                                    "median_iterations": float(np.median(res["records"]["EKF-MPC"]
                                                                         .info["iterations"]))}
+    out.update(_table5_compiled(Scenario(step_s=10.0) if quick else Scenario(), res))
     out["goals"] = {"ipopt_median_ms": 1.5, "speedup_vs_do_mpc": 3.0, "rti_median_ms": 0.3,
                     "table5_run_s": 15.0}
     return out

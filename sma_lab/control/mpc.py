@@ -186,6 +186,13 @@ class MPCSettings:
         zone, the noise); solved to the end (1e-9) the same weights chatter and hunt, and at
         1e-8 the tuning protocol picks other weights on every rig (docs/control_scores.md, "The
         solver's tolerance", "The protocol at tol 1e-8"). The stored tunings were made at 1e-6.
+    compiled : bool
+        Evaluate the NLP's functions (IPOPT's objective, constraints and derivatives; the RTI's
+        linearisation; the plan and the start candidates' costs) as machine code compiled from
+        CasADi's generated C (sma_lab._casadi_compile) instead of in CasADi's virtual machine
+        (default False). The same numbers, about twice as fast per IPOPT solve; the first use of
+        a problem on a machine compiles it (gcc -O1: ~30 s for the benchmark's NLP), later ones
+        load the cached library. Needs a C compiler (``$CC``, else ``cc``).
     """
 
     Np: int = 15
@@ -212,6 +219,7 @@ class MPCSettings:
     du_max_frac: float = 0.5
     max_iter: int = 200
     tol: float = 1e-6
+    compiled: bool = False
 
     BOUNDS = ("u_min", "u_max", "du_min", "du_max", "y_min", "y_max")
     WEIGHTS = ("raw", "normalised")
@@ -232,6 +240,8 @@ class MPCSettings:
         if not isinstance(self.start_candidates, bool):
             raise ValueError(f"MPCSettings.start_candidates must be True or False, "
                              f"got {self.start_candidates!r}")
+        if not isinstance(self.compiled, bool):
+            raise ValueError(f"MPCSettings.compiled must be True or False, got {self.compiled!r}")
         if not isinstance(self.soft_output, bool):
             raise ValueError(f"MPCSettings.soft_output must be True or False, got {self.soft_output!r}")
         object.__setattr__(self, "Q", check_number("MPCSettings.Q", self.Q, positive=True))
@@ -472,11 +482,20 @@ class MPCProblem:
         self.ubg = np.r_[np.full(Nc, s.u_max), np.full(n_y, s.y_max), np.full(n_y, np.inf)]
         self.lbx = np.r_[np.full(Nc, s.du_min), [0.0] * (nz - Nc)]
         self.ubx = np.r_[np.full(Nc, s.du_max), [np.inf] * (nz - Nc)]
-        self.plan = NumericFunction(ca.Function("plan", [z, p], [u_plan, y_plan]))
+        self.compiled = s.compiled
+        self.plan = NumericFunction(self.machine(ca.Function("plan", [z, p], [u_plan, y_plan])))
         self.cost_fn = ca.Function("cost", [z, p], [self.cost])
         self.u_min, self.u_max, self.du_min, self.du_max = s.u_min, s.u_max, s.du_min, s.du_max
         self.start_candidates = s.start_candidates
         self._cost_many = None
+
+    def machine(self, fn):
+        """fn as it is evaluated: compiled when MPCSettings.compiled, else as built."""
+        if not self.compiled:
+            return fn
+        from .._casadi_compile import compiled_function
+
+        return compiled_function(fn)
 
     def candidates(self, z_shift, u_prev: float) -> list:
         """Candidate start plans: the shifted one, hold, the fastest moves to the top, the
@@ -502,7 +521,7 @@ class MPCProblem:
             return np.asarray(z_shift, dtype=float), True
         cands = self.candidates(z_shift, float(p[-2]))
         if self._cost_many is None:  # every candidate's cost in one compiled call
-            self._cost_many = NumericFunction(self.cost_fn.map(len(cands)))
+            self._cost_many = NumericFunction(self.machine(self.cost_fn.map(len(cands))))
         costs = self._cost_many(np.column_stack(cands), p).ravel()
         i = int(np.argmin(costs))
         # keep the shifted plan unless another is clearly better (ties: the warm start wins)
@@ -657,4 +676,8 @@ def build_ipopt(problem: MPCProblem, s: MPCSettings, warm: bool = True):
     else:
         ipopt["max_soc"] = 0
     opts = {"expand": True, "print_time": False, "error_on_fail": False, "ipopt": ipopt}
+    if s.compiled:
+        from .._casadi_compile import compiled_nlpsol
+
+        return compiled_nlpsol("mpc_warm" if warm else "mpc_cold", "ipopt", nlp, opts)
     return ca.nlpsol("mpc_warm" if warm else "mpc_cold", "ipopt", nlp, opts)

@@ -55,8 +55,9 @@ class RTIMPC(MPCBase):
         H = 2 * ca.mtimes(J.T, J) + 1e-9 * ca.SX.eye(pb.nz)
         g = 2 * ca.mtimes(J.T, pb.res) + ca.gradient(pb.lin_cost, pb.z)
         # everything the QP needs in one compiled call: (H, g, A, g(z_bar))
-        self._lin = NumericFunction(ca.Function("rti_lin", [pb.z, pb.p],
-                                                [ca.densify(H), ca.densify(g), ca.densify(Jg), pb.g]))
+        self._lin = NumericFunction(pb.machine(ca.Function("rti_lin", [pb.z, pb.p],
+                                                           [ca.densify(H), ca.densify(g), ca.densify(Jg),
+                                                            pb.g])))
         qp_opts = {"error_on_fail": False, **_QP_QUIET[qp_solver]}
         nz = pb.nz
         self._qp = NumericFunction(ca.conic("rti_qp", qp_solver, {"h": ca.Sparsity.dense(nz, nz),

@@ -130,7 +130,7 @@ def _plant(p: dict, setup, seed: int):
     return Rig(params, seed=seed, Ts=setup.preset.thermal.Ts)
 
 
-def make_controller(p: dict, setup, tuning=None):
+def make_controller(p: dict, setup, tuning=None, compiled: bool = False):
     """The controller of a closed-loop point, built from the pipeline's set-up.
 
     Parameters
@@ -141,6 +141,8 @@ def make_controller(p: dict, setup, tuning=None):
         The nominal plant's set-up (model, noise, limits, sensors).
     tuning : sma_lab.control.tuning.PIDTuning, optional
         The PID's tuning (needed for a PID unless Kp and Ti are given).
+    compiled : bool
+        An MPC's functions as compiled machine code (MPCSettings.compiled).
 
     Returns
     -------
@@ -163,7 +165,7 @@ def make_controller(p: dict, setup, tuning=None):
                                      tail_tau=p["tail_tau"],
                                      hold_weight=p["hold_weight"], input_weight=p["input_weight"],
                                      move_l1=p["move_l1"], tol=p["tol"],
-                                     weights=p.get("weights", "normalised"))
+                                     weights=p.get("weights", "normalised"), compiled=compiled)
         solver = "ipopt" if name == "EKF-MPC" else "rti"
         kw = mpc_defaults(setup, settings, solver=solver)
         for knob in ("disturbance", "q_d", "drive", "q_w_scale"):
