@@ -16,7 +16,9 @@ sma_lab._cache, named by the digest of its C source, the compiler's identity and
 same problem on the same machine loads it again in well under a second, any change to the problem (a
 weight, the model, the horizon) is another file. The compiler writes to a temporary name that is
 renamed only once it succeeded, so an interrupted or failed build leaves nothing that a later run
-could load. With the cache off the libraries go to a folder of the process, removed at its exit.
+could load; a Ctrl-C or SIGTERM stops the compiler at once, also inside the MPC's build, which
+holds those signals over CasADi's calls (sma_lab._signals.pending). With the cache off the
+libraries go to a folder of the process, removed at its exit.
 
 The compiler: ``$CC`` if set, else ``cc``. Without one, building a compiled solver fails with
 :class:`CompilerError` saying so.
@@ -28,6 +30,7 @@ import atexit
 import hashlib
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -36,6 +39,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from ._cache import _exclusive, cache_dir
+from ._signals import pending
 
 FLAGS = ("-O1", "-fPIC", "-shared")
 # a build of more C than this [kB] is announced on stderr before it starts (gcc -O1 here: ~20 s per MB)
@@ -116,9 +120,9 @@ def _build(code_text: str, what: str) -> Path:
             part = folder / f".{digest}.{os.getpid()}.part"
             t0 = time.perf_counter()
             try:
-                done = subprocess.run([cc, *FLAGS, str(src), "-o", str(part)], capture_output=True, text=True)
-                if done.returncode != 0:
-                    last = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
+                code, err = _compile(cc, src, part, what)
+                if code != 0:
+                    last = (err.strip().splitlines() or [_status(code)])[-1]
                     raise CompilerError(f"{what}: {Path(cc).name} failed on CasADi's code: {last}")
                 os.replace(part, lib)
             finally:
@@ -128,6 +132,35 @@ def _build(code_text: str, what: str) -> Path:
 
 
 _build.last_compile_s = 0.0
+
+
+def _status(code: int) -> str:
+    if code < 0:
+        try:
+            return f"stopped by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"stopped by signal {-code}"
+    return f"exit status {code}"
+
+
+def _compile(cc: str, src: Path, part: Path, what: str) -> tuple:
+    """Run the compiler; (return code, stderr). A Ctrl-C or SIGTERM stops it at once: raised here,
+    or, inside a deferred_signals block (the MPC's build), seen as held (sma_lab._signals.pending)
+    and turned into a CompilerError, so the block delivers it without waiting for the compiler."""
+    proc = subprocess.Popen([cc, *FLAGS, str(src), "-o", str(part)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        while True:
+            try:
+                _, err = proc.communicate(timeout=0.1)
+                return proc.returncode, err
+            except subprocess.TimeoutExpired:
+                if pending():
+                    raise CompilerError(f"{what}: compilation stopped by a signal") from None
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 def last_compile_s() -> float:

@@ -90,6 +90,27 @@ class deferred_signals:  # noqa: N801 -- used like a function: ``with deferred_s
             signal.raise_signal(s)
 
 
+def pending() -> bool:
+    """Whether the innermost ``deferred_signals`` block in force holds a signal to deliver.
+
+    For work inside a block that can stop early (a child process it waits for): when a Ctrl-C
+    has arrived, stop, and let the block deliver it.
+
+    Returns
+    -------
+    bool
+        True if a held SIGINT or SIGTERM waits for the block's end (False outside any block and
+        outside the main thread).
+    """
+    if threading.current_thread() is not _MAIN:
+        return False
+    for s in DEFERRED:
+        owner = getattr(_signal.getsignal(s), "__self__", None)
+        if isinstance(owner, deferred_signals) and owner.caught:
+            return True
+    return False
+
+
 def _send_again(signum: int) -> None:
     time.sleep(0.001)  # let the finalizer and the hook return first
     _thread.interrupt_main(signum)  # the handler in force runs in the main thread, as for a signal

@@ -1,6 +1,12 @@
 """sma_lab._casadi_compile: compiled CasADi code gives the same numbers, is built once and cached,
 and a missing or failing compiler is one clear error that leaves nothing behind."""
 
+import os
+import signal
+import subprocess
+import sys
+import time
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -21,14 +27,13 @@ def _fn(name="f_test", k=2.0):
 
 def _count_compiles(monkeypatch):
     calls = []
-    real = cc.subprocess.run
+    real = cc._compile
 
-    def spy(cmd, *a, **k):
-        if "-shared" in cmd:
-            calls.append(cmd)
-        return real(cmd, *a, **k)
+    def spy(*a, **k):
+        calls.append(a)
+        return real(*a, **k)
 
-    monkeypatch.setattr(cc.subprocess, "run", spy)
+    monkeypatch.setattr(cc, "_compile", spy)
     return calls
 
 
@@ -120,3 +125,35 @@ def test_the_pipeline_compiles_the_mpc_it_runs_and_no_other(compiled, monkeypatc
     assert ctrls["EKF-MPC"].settings.compiled is compiled
     # the stored tuning's MPC only: the default one that it replaces is not compiled for nothing
     assert built == (["mpc_warm", "mpc_cold"] if compiled else [])
+
+
+INTERRUPTED_BUILD = """
+from sma_lab.control.mpc import MPC, MPCSettings
+from sma_lab.models.statespace import StateSpaceModel
+model = StateSpaceModel()
+print("building", flush=True)
+MPC(model, MPCSettings(Np=3, Nc=2, compiled=True))
+print("built", flush=True)
+"""
+
+
+def test_ctrl_c_stops_a_compilation_at_once_and_leaves_no_library(tmp_path):
+    # a compiler that takes a minute, signalled alone (not its process group, as a terminal's
+    # Ctrl-C would): the MPC's build holds the signal, so the wait must notice it and stop
+    fake = tmp_path / "slowcc"
+    fake.write_text('#!/bin/sh\n[ "$1" = --version ] && { echo slowcc 1; exit 0; }\nexec sleep 60\n')
+    fake.chmod(0o755)
+    env = {**os.environ, "CC": str(fake), "SMA_LAB_CACHE": str(tmp_path / "cache")}
+    proc = subprocess.Popen([sys.executable, "-c", INTERRUPTED_BUILD], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline() == "building\n"
+    time.sleep(1.5)  # inside the compiler's wait by now (the problem is built in well under a second)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert time.monotonic() - t0 < 10  # not the compiler's minute
+    # an uncaught KeyboardInterrupt: Python ends itself by SIGINT
+    assert proc.returncode == -signal.SIGINT and "KeyboardInterrupt" in err and "built" not in out, err
+    assert "compilation stopped by a signal" in err
+    libs = [p.name for p in (tmp_path / "cache" / "compiled").iterdir() if not p.name.endswith(".lock")]
+    assert libs == []
