@@ -85,12 +85,10 @@ def _folder() -> Path:
     folder = base / "compiled"
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / f".probe-{os.getpid()}"
-        probe.touch()
-        probe.unlink()
-    except OSError:  # a read-only cache: build for this process only
+    except OSError:
         return _private_dir()
-    return folder
+    # a read-only cache: build for this process only (access() also sees a read-only file system)
+    return folder if os.access(folder, os.W_OK | os.X_OK) else _private_dir()
 
 
 def _build(code_text: str, what: str) -> Path:

@@ -157,3 +157,28 @@ def test_ctrl_c_stops_a_compilation_at_once_and_leaves_no_library(tmp_path):
     assert "compilation stopped by a signal" in err
     libs = [p.name for p in (tmp_path / "cache" / "compiled").iterdir() if not p.name.endswith(".lock")]
     assert libs == []
+
+
+@needs_cc
+def test_two_threads_asking_for_the_same_library_compile_it_once(tmp_path, monkeypatch):
+    import threading
+
+    monkeypatch.setenv("SMA_LAB_CACHE", str(tmp_path))
+    calls = _count_compiles(monkeypatch)
+    out, errors = [], []
+
+    def build():
+        try:
+            out.append(cc.compiled_function(_fn("f_twice")))
+        except Exception as e:  # reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=build) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == [] and len(out) == 2
+    assert len(calls) == 1  # the second waited on the lock, then loaded the first one's library
+    x = np.array([0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(np.asarray(out[0](x)[0]), np.asarray(out[1](x)[0]))
