@@ -46,3 +46,18 @@ def test_sma_lab_bench_passes_its_options_to_the_runner(tmp_path, monkeypatch):
     monkeypatch.setattr(run, "main", lambda argv: seen.append(argv) or 0)
     assert cli.main(["bench", "--out", str(tmp_path), "--only", "ekf", "--only", "mpc", "--quick"]) == 0
     assert seen == [["--out", str(tmp_path), "--only", "ekf", "--only", "mpc", "--quick"]]
+
+
+def test_the_mpc_benchmark_judges_each_goal_on_the_interpreted_and_the_compiled_rows():
+    from sma_lab.bench.bench_mpc import goals_met
+
+    out = {"goals": {"ipopt_median_ms": 1.5, "speedup_vs_do_mpc": 3.0, "rti_median_ms": 0.3,
+                     "table5_run_s": 15.0},
+           "sma_lab_ipopt": {"median_ms": 2.0}, "sma_lab_ipopt_compiled": {"median_ms": 1.4},
+           "sma_lab_rti": {"median_ms": 0.31}, "sma_lab_rti_compiled": {"skipped": "no C compiler"},
+           "speedup_vs_do_mpc": 10.0, "table5_run_s": 15.0}
+    m = goals_met(out)
+    assert m["ipopt_median_ms"] == {"interpreted": False, "compiled": True}
+    assert m["rti_median_ms"] == {"interpreted": False, "compiled": None}  # skipped: not judged
+    assert m["speedup_vs_do_mpc"] == {"interpreted": True, "compiled": None}  # at least 3x
+    assert m["table5_run_s"] == {"interpreted": True, "compiled": None}  # on the goal is within it

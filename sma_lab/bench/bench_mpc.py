@@ -15,7 +15,8 @@ the same optimum as sma_lab's cost (the stage-0 output term is a constant).
 
 Compiled rows: the same controllers with the NLP's functions compiled to machine code
 (MPCSettings.compiled: CasADi's C built by gcc -O1 once per machine, then loaded from the cache),
-and do-mpc's own compiled NLP (do_mpc's MPC.compile_nlp, gcc -O1 as well) beside them.
+and do-mpc's own compiled NLP (do_mpc's MPC.compile_nlp, gcc -O1 as well) beside them. "met"
+judges every goal on the interpreted and on the compiled rows.
 """
 
 from __future__ import annotations
@@ -266,12 +267,26 @@ def run(quick: bool = False) -> dict:
     out.update(_table5_compiled(Scenario(step_s=10.0) if quick else Scenario(), res))
     out["goals"] = {"ipopt_median_ms": 1.5, "speedup_vs_do_mpc": 3.0, "rti_median_ms": 0.3,
                     "table5_run_s": 15.0}
+    out["met"] = goals_met(out)
     return out
 
 
-if __name__ == "__main__":
-    import sys
+def goals_met(out: dict) -> dict:
+    """Each goal against the interpreted and the compiled rows of a run (None: the row is absent or
+    was skipped)."""
+    def value(row):
+        v = out.get(row)
+        v = v.get("median_ms") if isinstance(v, dict) else v
+        return v if isinstance(v, (int, float)) and not isinstance(v, bool) else None
 
-    from ..io import json_text
+    def met(row, goal, at_least=False):
+        v = value(row)
+        return None if v is None else bool(v >= goal if at_least else v <= goal)
 
-    print(json_text(run(quick="--quick" in sys.argv)), end="")
+    g = out["goals"]
+    rows = {"ipopt_median_ms": ("sma_lab_ipopt", "sma_lab_ipopt_compiled"),
+            "rti_median_ms": ("sma_lab_rti", "sma_lab_rti_compiled"),
+            "speedup_vs_do_mpc": ("speedup_vs_do_mpc", "speedup_compiled_vs_do_mpc_compiled"),
+            "table5_run_s": ("table5_run_s", "table5_run_compiled_s")}
+    return {k: {"interpreted": met(a, g[k], k.startswith("speedup")),
+                "compiled": met(b, g[k], k.startswith("speedup"))} for k, (a, b) in rows.items()}
