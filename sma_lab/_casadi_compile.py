@@ -18,7 +18,8 @@ weight, the model, the horizon) is another file. The compiler writes to a tempor
 renamed only once it succeeded, so an interrupted or failed build leaves nothing that a later run
 could load; a Ctrl-C or SIGTERM stops the compiler at once, also inside the MPC's build, which
 holds those signals over CasADi's calls (sma_lab._signals.pending). With the cache off the
-libraries go to a folder of the process, removed at its exit.
+libraries go to a folder of the process, removed at its exit. Libraries are not evicted (0.05-1
+MB each): removing ``compiled/`` from the cache folder costs only the next build's compile.
 
 The compiler: ``$CC`` if set, else ``cc``. Without one, building a compiled solver fails with
 :class:`CompilerError` saying so.
