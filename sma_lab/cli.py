@@ -56,7 +56,7 @@ def _progress(msg: str) -> None:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    res = reproduce(args.out, quick=args.quick, sections=args.section, log=_progress)
+    res = reproduce(args.out, quick=args.quick, sections=args.section, log=_progress, compiled=args.compiled)
     sections = [k for k in res if k not in ("quick", "sma_lab_version", "timings_s")]
     print(f"wrote {args.out}/results.json ({', '.join(sections)})")
     return 0
@@ -325,6 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="output folder (results.json and figures)")
     r.add_argument("--quick", action="store_true", help="small budgets for a smoke run")
     r.add_argument("--section", action="append", help="run only this section (repeatable)")
+    r.add_argument("--compiled", action="store_true",
+                   help="the control section's MPCs compiled by cc (the same numbers, less time per solve; "
+                        "about a minute of compiling per plant the first time on a machine)")
     r.set_defaults(func=_cmd_reproduce)
 
     st = sub.add_parser("student", help="student notebooks (solutions stubbed) and otter-grader autograders")

@@ -440,3 +440,26 @@ def test_a_long_fit_shows_a_progress_bar_on_a_terminal():
     assert not wants_progress(False, rows=500, particles=40, iters=150, tty=True)
     assert not wants_progress(False, rows=MAX_FIT_ROWS, particles=40, iters=150, tty=False)
     assert wants_progress(True, rows=500, particles=4, iters=2, tty=False)
+
+
+def test_reproduce_hands_compiled_to_the_sections_that_take_it(tmp_path, monkeypatch):
+    from sma_lab import reproduce as rp
+
+    assert rp.SECTIONS["control"].options == ("compiled",)  # the real entry names its option
+    seen = {}
+
+    def control(out, quick, **opts):
+        seen["control"] = opts
+        return {}
+
+    def model(out, quick):  # takes no options: must not be handed any
+        seen["model"] = True
+        return {}
+
+    control.options = ("compiled",)
+    monkeypatch.setitem(rp.SECTIONS, "control", control)
+    monkeypatch.setitem(rp.SECTIONS, "model", model)
+    rp.reproduce(tmp_path, quick=True, sections=["model", "control"], compiled=True)
+    assert seen == {"control": {"compiled": True}, "model": True}
+    rp.reproduce(tmp_path, quick=True, sections=["control"])
+    assert seen["control"] == {}

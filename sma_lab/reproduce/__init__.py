@@ -4,8 +4,9 @@ Writes results.json (the contract keys) and report.html (every table beside the 
 
 Each section is a module of this package with reproduce_section(out_dir, quick) -> dict that
 draws its own figures into out_dir and returns the JSON-ready numbers; results.json collects them
-under their contract keys. ``reproduce`` hands the sections a staging folder and puts their
-figures in place only once every section has finished (``reproduce`` docstring).
+under their contract keys. A section may take more options as keywords (the control section's
+``compiled``), named in its entry's ``options``. ``reproduce`` hands the sections a staging folder
+and puts their figures in place only once every section has finished (``reproduce`` docstring).
 """
 
 from __future__ import annotations
@@ -21,15 +22,17 @@ from ..io import atomic_write_text, check_output_dir, json_text, publish, read_j
 from .report import write_report
 
 
-def _lazy(module: str):
-    """A section living in another module, imported only when it runs (it may be heavy)."""
+def _lazy(module: str, options: tuple = ()):
+    """A section living in another module, imported only when it runs (it may be heavy); options:
+    the keyword options its reproduce_section takes besides (out_dir, quick)."""
 
-    def run(out: Path, quick: bool) -> dict:
+    def run(out: Path, quick: bool, **opts) -> dict:
         import importlib
 
-        return importlib.import_module(module).reproduce_section(out, quick)
+        return importlib.import_module(module).reproduce_section(out, quick, **opts)
 
     run.__name__ = f"{module}.reproduce_section"
+    run.options = tuple(options)
     return run
 
 
@@ -38,7 +41,7 @@ SECTIONS = {
     "model": _lazy("sma_lab.reproduce.model"),
     "identification": _lazy("sma_lab.reproduce.identification"),
     "ekf": _lazy("sma_lab.reproduce.estimation"),
-    "control": _lazy("sma_lab.reproduce.control"),
+    "control": _lazy("sma_lab.reproduce.control", options=("compiled",)),
 }
 
 
@@ -53,7 +56,7 @@ def _previous_results(path: Path) -> dict:
     return old
 
 
-def reproduce(out, quick: bool = False, sections=None, log=None) -> dict:
+def reproduce(out, quick: bool = False, sections=None, log=None, compiled: bool = False) -> dict:
     """Run the sections (default all) and write out/results.json, the figures and report.html.
 
     Nothing is written until every section has finished: the sections draw their figures into a
@@ -73,6 +76,9 @@ def reproduce(out, quick: bool = False, sections=None, log=None) -> dict:
         Run only these sections and keep the others of an earlier results.json.
     log : callable, optional
         Called with one line of progress per section (e.g. print).
+    compiled : bool
+        The control section's MPCs as compiled machine code (MPCSettings.compiled: the same
+        numbers, less time per solve; a problem not yet in the cache compiles first, ~1 min).
 
     Returns
     -------
@@ -101,7 +107,8 @@ def reproduce(out, quick: bool = False, sections=None, log=None) -> dict:
                 continue
             say(f"reproduce: section {name} ...")
             t0 = time.perf_counter()
-            results[name] = fn(stage, quick)
+            opts = {"compiled": True} if compiled and "compiled" in getattr(fn, "options", ()) else {}
+            results[name] = fn(stage, quick, **opts)
             timings[name] = round(time.perf_counter() - t0, 3)
             say(f"reproduce: section {name} done in {timings[name]:.1f} s")
         results["timings_s"] = timings

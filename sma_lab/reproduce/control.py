@@ -14,7 +14,7 @@ from ..viz.control import save_figure12
 SEEDS_FULL, SEEDS_QUICK = 10, 2  # noise seeds 0..n-1 the Table 5 staircase is scored on
 
 
-def reproduce_section(out_dir, quick: bool) -> dict:
+def reproduce_section(out_dir, quick: bool, compiled: bool = False) -> dict:
     """Table 5 in paper mode and on the rig over seeds, the Oracle, Figure 12 (control_figure12_paper.png,
     control_figure12_rig.png, of seed 0) and the MPC's solve times.
 
@@ -32,6 +32,8 @@ def reproduce_section(out_dir, quick: bool) -> dict:
         Where the figures go.
     quick : bool
         Shorter levels and fewer seeds for a smoke run.
+    compiled : bool
+        The MPCs as compiled machine code (MPCSettings.compiled; mpc_settings.compiled records it).
 
     Returns
     -------
@@ -49,7 +51,7 @@ def reproduce_section(out_dir, quick: bool) -> dict:
         t0 = time.perf_counter()
         scenario = setup.scenario(step_s)
         res = compare(setup, scenario, seeds=list(range(n_seeds)), oracle=o_settings,
-                      oracle_seeds=min(o_seeds, n_seeds))
+                      oracle_seeds=min(o_seeds, n_seeds), compiled=compiled)
         result[mode] = control_table(res["metrics"])
         for recs in res["records_by_seed"]:
             rec = recs["EKF-MPC"]
