@@ -190,9 +190,10 @@ class MPCSettings:
         Evaluate the NLP's functions (IPOPT's objective, constraints and derivatives; the RTI's
         linearisation; the plan and the start candidates' costs) as machine code compiled from
         CasADi's generated C (sma_lab._casadi_compile) instead of in CasADi's virtual machine
-        (default False). The same numbers, about twice as fast per IPOPT solve; the first use of
-        a problem on a machine compiles it (gcc -O1: ~30 s for the benchmark's NLP), later ones
-        load the cached library. Needs a C compiler (``$CC``, else ``cc``).
+        (default False). The same numbers in ~40 % less time per IPOPT solve and ~55 % less per
+        RTI step (docs/benchmarks.md); the first use of a problem on a machine compiles it (gcc
+        -O1: ~30 s for the benchmark's NLP, ~1 min for a plant's EKF-MPC), later ones load the
+        cached library. Needs a C compiler (``$CC``, else ``cc``).
     """
 
     Np: int = 15
