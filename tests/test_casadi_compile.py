@@ -182,3 +182,25 @@ def test_two_threads_asking_for_the_same_library_compile_it_once(tmp_path, monke
     assert len(calls) == 1  # the second waited on the lock, then loaded the first one's library
     x = np.array([0.1, 0.2, 0.3])
     np.testing.assert_array_equal(np.asarray(out[0](x)[0]), np.asarray(out[1](x)[0]))
+
+
+def test_the_command_line_hands_compiled_to_compare_and_reproduce(tmp_path, monkeypatch):
+    from sma_lab import cli, pipeline
+    from sma_lab import reproduce as rp
+
+    seen = {}
+
+    def summary(params, **kw):
+        seen["compare"] = kw.get("compiled")
+        return {"levels": [80.0], "controllers": {"EKF-MPC": {"average": {"rmse": 1.0}}}}
+
+    def reproduce(out, **kw):
+        seen["reproduce"] = kw.get("compiled")
+        return {}
+
+    monkeypatch.setattr(pipeline, "compare_summary", summary)
+    monkeypatch.setattr(rp, "reproduce", reproduce)
+    for flag in ([], ["--compiled"]):
+        assert cli.main(["compare", "--json", str(tmp_path / "c.json"), "--force", *flag]) == 0
+        assert cli.main(["reproduce", "--out", str(tmp_path / "r"), *flag]) == 0
+        assert seen == {"compare": bool(flag), "reproduce": bool(flag)}
