@@ -119,9 +119,9 @@ def _build(code_text: str, what: str) -> Path:
             part = folder / f".{digest}.{os.getpid()}.part"
             t0 = time.perf_counter()
             try:
-                code, err = _compile(cc, src, part, what)
-                if code != 0:
-                    last = (err.strip().splitlines() or [_status(code)])[-1]
+                rc, err = _compile(cc, src, part, what)
+                if rc != 0:
+                    last = (err.strip().splitlines() or [_status(rc)])[-1]
                     raise CompilerError(f"{what}: {Path(cc).name} failed on CasADi's code: {last}")
                 os.replace(part, lib)
             finally:
