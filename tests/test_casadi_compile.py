@@ -60,11 +60,13 @@ def test_a_compiled_function_computes_the_same_numbers_and_is_built_once(tmp_pat
 @pytest.mark.parametrize("cls", [MPC, RTIMPC])
 def test_a_compiled_mpc_takes_the_same_inputs_as_the_interpreted_one(cls, tmp_path, monkeypatch):
     monkeypatch.setenv("SMA_LAB_CACHE", str(tmp_path))
+    calls = _count_compiles(monkeypatch)
     model = StateSpaceModel()
     s = MPCSettings(Np=3, Nc=2, R=0.5)
     runs = []
     for compiled in (False, True):
         ctl, plant, u, us = cls(model, s.with_(compiled=compiled)), PaperPlant(model, noise=None), 0.0, []
+        assert bool(calls) is compiled  # the compiled controller was built from libraries, the other not
         for k in range(60):
             u = ctl.solve(plant.true_state().x, u, 90.0 if k < 30 else 130.0).u
             plant.step(u)

@@ -143,6 +143,9 @@ def _do_mpc_controller(model: StateSpaceModel, s: MPCSettings, compile_in: str |
     return step
 
 
+NO_COMPILER = {"skipped": "no C compiler (cc) on PATH"}  # a compiled row on a machine without one
+
+
 def _compiled_rows(model, s: MPCSettings, refs) -> dict:
     """IPOPT and RTI with the NLP's functions as compiled machine code (MPCSettings.compiled);
     build_s: the controller's construction, the compilation included when the library was not in
@@ -150,8 +153,7 @@ def _compiled_rows(model, s: MPCSettings, refs) -> dict:
     from .._casadi_compile import compiler, last_compile_s
 
     if compiler() is None:
-        return {k: {"skipped": "no C compiler (cc) on PATH"} for k in ("sma_lab_ipopt_compiled",
-                                                                        "sma_lab_rti_compiled")}
+        return {k: dict(NO_COMPILER) for k in ("sma_lab_ipopt_compiled", "sma_lab_rti_compiled")}
     out = {}
     for key, cls in (("sma_lab_ipopt_compiled", MPC), ("sma_lab_rti_compiled", RTIMPC)):
         before = last_compile_s()
@@ -171,7 +173,7 @@ def _do_mpc_compiled_rows(model, s: MPCSettings, refs, out: dict) -> dict:
     from .._casadi_compile import compiler
 
     if compiler() is None:
-        return {"do_mpc_compiled_make_step": {"skipped": "no C compiler (cc) on PATH"}}
+        return {"do_mpc_compiled_make_step": dict(NO_COMPILER)}
     with tempfile.TemporaryDirectory(prefix="sma-lab-do-mpc-") as tmp:
         t0 = time.perf_counter()
         dm = _do_mpc_controller(model, s, compile_in=tmp)
@@ -193,13 +195,13 @@ def _table5_compiled(scenario: Scenario, plain: dict) -> dict:
     from ..pipeline import stored_tuning, tuned_controllers
 
     if compiler() is None:
-        return {"table5_run_compiled_s": {"skipped": "no C compiler (cc) on PATH"}}
+        return {"table5_run_compiled_s": dict(NO_COMPILER)}
     setup = paper_setup()
     t0 = time.perf_counter()
     tuned_controllers(setup, stored_tuning(setup), compiled=True)
     prepare = time.perf_counter() - t0
     t0 = time.perf_counter()
-    res = compare(paper_setup(), scenario, compiled=True)
+    res = compare(setup, scenario, compiled=True)
     wall = time.perf_counter() - t0
     same = all(res["metrics"][n]["average"]["rmse"] == plain["metrics"][n]["average"]["rmse"]
                for n in plain["metrics"])
@@ -290,3 +292,11 @@ def goals_met(out: dict) -> dict:
             "table5_run_s": ("table5_run_s", "table5_run_compiled_s")}
     return {k: {"interpreted": met(a, g[k], k.startswith("speedup")),
                 "compiled": met(b, g[k], k.startswith("speedup"))} for k, (a, b) in rows.items()}
+
+
+if __name__ == "__main__":
+    import sys
+
+    from ..io import json_text
+
+    print(json_text(run(quick="--quick" in sys.argv)), end="")
