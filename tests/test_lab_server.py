@@ -26,6 +26,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 STAMP = ".venv/.installed"  # the Makefile's set-up stamp
 START_TIMEOUT_S = 60.0
+PORT_ATTEMPTS = 3  # free ports tried, should another process take one before the server binds it
 FIRST_NOTEBOOK = "notebooks/00_start_here.ipynb"
 
 
@@ -63,43 +64,58 @@ def _log_tail(path: Path, n: int = 30) -> str:
     return "\n".join(lines[-n:]) or "(no output)"
 
 
+def _start(port: int, token: str, tmp_path: Path, attempt: int) -> tuple[subprocess.Popen, Path]:
+    """`make lab` on the port, its output in a log file of this attempt."""
+    env = dict(os.environ, JUPYTER_TOKEN=token, JUPYTER_RUNTIME_DIR=str(tmp_path / "runtime"))
+    log = tmp_path / f"lab-{attempt}.log"
+    # Jupyter refuses to run as root unless told to (CI containers often run as root): the Makefile
+    # adds --allow-root itself when run as root. No port retries: the port is free when chosen, but
+    # another process (a Dask cluster of a test beside this one) can take it before the server
+    # binds it, and Jupyter would then serve on the next port while this test asks the first.
+    lab_args = "--no-browser --ServerApp.port_retries=0"
+    with open(log, "wb") as fh:
+        proc = subprocess.Popen(
+            ["make", "--no-print-directory", "-o", STAMP, "lab", f"PORT={port}", f"LAB_ARGS={lab_args}"],
+            cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
+        )
+    return proc, log
+
+
 @pytest.fixture(scope="module")
 def lab_server(tmp_path_factory):
     """Start `make lab` on a free port with a known token; yield (base_url, token, runtime_dir)."""
     if not (ROOT / ".venv" / "bin" / "jupyter").exists():
         pytest.fail("no .venv/bin/jupyter: run `make test` (or `make setup`) first to create .venv")
     tmp_path = tmp_path_factory.mktemp("lab")
-    port = _free_port()
     token = secrets.token_hex(16)
-    env = dict(os.environ, JUPYTER_TOKEN=token, JUPYTER_RUNTIME_DIR=str(tmp_path / "runtime"))
-    log = tmp_path / "lab.log"
-    # Jupyter refuses to run as root unless told to (CI containers often run as root)
-    lab_args = "--no-browser"  # the Makefile adds --allow-root itself when run as root
-    with open(log, "wb") as fh:
-        proc = subprocess.Popen(
-            ["make", "--no-print-directory", "-o", STAMP, "lab", f"PORT={port}", f"LAB_ARGS={lab_args}"],
-            cwd=ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True,
-        )
-    base = f"http://127.0.0.1:{port}"
-    try:
+    for attempt in range(PORT_ATTEMPTS):
+        port = _free_port()
+        proc, log = _start(port, token, tmp_path, attempt)
+        base = f"http://127.0.0.1:{port}"
         deadline = time.monotonic() + START_TIMEOUT_S
-        while True:
+        try:
+            while True:
+                if proc.poll() is not None:
+                    if "is already in use" in _log_tail(log) and attempt + 1 < PORT_ATTEMPTS:
+                        break  # the port was taken in between: another free port
+                    pytest.fail(f"`make lab` exited with status {proc.returncode} before answering:\n"
+                                f"{_log_tail(log)}")
+                try:
+                    status, _ = _get(f"{base}/api/status?token={token}")
+                    if status == 200:
+                        break
+                except OSError:
+                    pass  # not listening yet
+                if time.monotonic() > deadline:
+                    pytest.fail(f"`make lab` did not answer on {base} within {START_TIMEOUT_S:.0f} s:\n"
+                                f"{_log_tail(log)}")
+                time.sleep(0.5)
             if proc.poll() is not None:
-                pytest.fail(f"`make lab` exited with status {proc.returncode} before answering:\n"
-                            f"{_log_tail(log)}")
-            try:
-                status, _ = _get(f"{base}/api/status?token={token}")
-                if status == 200:
-                    break
-            except OSError:
-                pass  # not listening yet
-            if time.monotonic() > deadline:
-                pytest.fail(f"`make lab` did not answer on {base} within {START_TIMEOUT_S:.0f} s:\n"
-                            f"{_log_tail(log)}")
-            time.sleep(0.5)
-        yield base, token, tmp_path / "runtime"
-    finally:
-        _stop(proc)
+                continue
+            yield base, token, tmp_path / "runtime"
+            return
+        finally:
+            _stop(proc)
 
 
 def test_make_lab_serves_the_first_notebook_on_localhost_with_a_token(lab_server):
