@@ -14,7 +14,7 @@ from unittest import mock
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from sma_lab import io
@@ -136,6 +136,10 @@ def _is_number(s):
        newline=st.sampled_from(["\n", "\r\n", "\r"]), quote=st.booleans(), careful=st.booleans())
 def test_load_table_round_trips_any_header_encoding_line_end_and_quoting(tmp_path_factory, names, values,
                                                                         encoding, newline, quote, careful):
+    # Latin-1 text whose bytes also spell UTF-8 ("\u00c2\x80" is the UTF-8 of "\x80") is read as
+    # UTF-8, the loader's rule (tested below): such headers do not round-trip and are left out here
+    header = ",".join(names)
+    assume(encoding != "latin-1" or header.isascii() or not _valid_utf8(header.encode("latin-1")))
     n = len(names)
     rows = [values[i:i + n] for i in range(0, len(values) - n + 1, n)] or [[0.0] * n]
     q = (lambda s: f'"{s}"') if quote else (lambda s: s)
@@ -148,6 +152,25 @@ def test_load_table_round_trips_any_header_encoding_line_end_and_quoting(tmp_pat
     assert list(tab) == names
     for j, name in enumerate(names):
         assert tab[name].tolist() == [r[j] for r in rows]
+
+
+def _valid_utf8(b: bytes) -> bool:
+    try:
+        b.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
+def test_a_latin1_line_that_is_also_valid_utf8_is_read_as_utf8_and_one_that_is_not_as_latin1(tmp_path):
+    f = tmp_path / "t.csv"
+    # "\u00c3\u00a9" in Latin-1 is the bytes C3 A9, which are also the UTF-8 of "\u00e9": no reader
+    # can tell the two apart, and the loader's rule (UTF-8 first) reads UTF-8
+    f.write_bytes("T_\u00c3\u00a9,y\n1,2\n".encode("latin-1"))
+    assert list(io.load_table(f)) == ["T_\u00e9", "y"]
+    # "\u00e9" in Latin-1 is the lone byte E9, not UTF-8: read as Latin-1
+    f.write_bytes("T_\u00e9,y\n1,2\n".encode("latin-1"))
+    assert list(io.load_table(f)) == ["T_\u00e9", "y"]
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
