@@ -275,3 +275,27 @@ def test_seed_spread_is_reproducible_and_the_seeds_differ(short_spread):
 def test_seed_spread_needs_a_seed():
     with pytest.raises(ValueError, match="seed"):
         seed_spread(cl.Scenario(), [])
+
+
+def test_nudged_runs_repeat_exactly_without_a_nudge_and_apart_with_one():
+    from sma_lab.control.pid import PIDGains, StiffnessPID
+    from sma_lab.studies.control import nudged_runs
+
+    setup = pl.paper_setup()
+    sc = cl.Scenario(levels=(80.0, 110.0), step_s=5.0)
+    pid = StiffnessPID(PIDGains(Kp=0.5, Ti=1.0), setup.preset.thermal.Ts, setup.limits)
+    same = nudged_runs(setup, pid, sc, nudge=0.0, seed=2)
+    assert same["split_step"] is None and not np.any(same["du"])  # the same loop twice: the same bits
+    assert same["step_rmse"][0] == same["step_rmse"][1]
+    warm = nudged_runs(setup, pid, sc, nudge=1e-6, seed=2)
+    a, b = warm["records"]
+    assert b.T_true[0] - a.T_true[0] == pytest.approx(1e-6, rel=1e-3)  # the nudged plant starts warmer
+    assert 0.0 < warm["du"].max() < 1e-3  # a smooth PI on the paper plant stays close
+    assert np.array_equal(a.u, same["records"][0].u)  # the first run is the plain one
+
+
+def test_nudged_runs_refuse_a_bad_nudge():
+    from sma_lab.studies.control import nudged_runs
+
+    with pytest.raises(ValueError, match="nudge"):
+        nudged_runs(pl.paper_setup(), None, cl.Scenario(), nudge=float("nan"))

@@ -1,13 +1,20 @@
-"""Control studies: how much of the Table 5 comparison is the noise."""
+"""Control studies: how much of the Table 5 comparison is the noise, and how much of one run is the
+draw of its last digits."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 
+from .._checks import check_number
 from ..control.mpc import MPCSettings
 from ..control.tuning import PIDTuning
-from ..loop import Scenario
-from ..pipeline import CONTROLLERS, compare, paper_setup
+from ..loop import Scenario, run
+from ..pipeline import CONTROLLERS, Setup, compare, paper_setup, reseeded
+from ..plants.paper import PaperPlant
+from ..plants.rig import Rig
 
 
 def seed_spread(scenario: Scenario, seeds, pid_tuning: PIDTuning | None = None, setup=paper_setup,
@@ -47,3 +54,54 @@ def seed_spread(scenario: Scenario, seeds, pid_tuning: PIDTuning | None = None, 
         for name in CONTROLLERS:
             rmse[name].append(res["metrics"][name]["average"]["rmse"])
     return {name: np.array(v) for name, v in rmse.items()}
+
+
+SPLIT_DU = 1e-6  # [A^2] two runs' inputs this far apart: the runs have split
+
+
+def nudged_runs(setup: Setup, controller, scenario: Scenario, nudge: float = 1e-9, seed: int = 0) -> dict:
+    """One controller on the same plant and noise twice: as it is, and nudged by ``nudge`` degC.
+
+    A rig's room is made ``nudge`` warmer (its T_amb, where it starts and to which it cools); a
+    paper-mode plant starts ``nudge`` warmer. Everything else is the same, the noise too. With a
+    plant that remembers its path (hysteresis) and an optimiser that stops within a tolerance, a
+    difference far below anything measurable can end in a different trajectory: where it does,
+    one run's numbers are one draw, and only a mean over seeds says more.
+
+    Parameters
+    ----------
+    setup : sma_lab.pipeline.Setup
+        The set-up (its plant a Rig or a PaperPlant).
+    controller : object
+        The controller (reset() and step(); sma_lab.loop.run resets it before each run).
+    scenario : Scenario
+        The staircase.
+    nudge : float
+        How much warmer [degC] (finite; 0 runs the same loop twice).
+    seed : int
+        The plant's noise seed.
+
+    Returns
+    -------
+    dict
+        {"records": (LoopRecord as it is, LoopRecord nudged), "du": |u_a - u_b| per sample [A^2],
+        "split_step": the first sample where the inputs differ by more than SPLIT_DU (None if
+        never), "step_rmse": ([...], [...]) each run's RMSE per step [N/m]}.
+    """
+    nudge = check_number("nudge", nudge)
+    make = reseeded(setup, seed)
+    plant = make()
+    if isinstance(plant, Rig):
+        warmer = Rig(dataclasses.replace(plant.params, T_amb=plant.params.T_amb + nudge), seed=seed,
+                     Ts=plant.Ts)
+    elif isinstance(plant, PaperPlant):
+        x0 = np.array(plant.x0, dtype=float)
+        x0[0] += nudge
+        warmer = PaperPlant(plant.model, plant.noise, seed, I_max=math.sqrt(plant.limits.u_max), x0=x0)
+    else:
+        raise ValueError(f"nudged_runs needs a Rig or a PaperPlant, got {type(plant).__name__}")
+    a, b = run(controller, plant, scenario), run(controller, warmer, scenario)
+    du = np.abs(np.asarray(a.u) - np.asarray(b.u))
+    apart = np.flatnonzero(du > SPLIT_DU)
+    return {"records": (a, b), "du": du, "split_step": int(apart[0]) if apart.size else None,
+            "step_rmse": tuple([s["rmse"] for s in r.metrics()["steps"]] for r in (a, b))}
