@@ -562,7 +562,8 @@ def tuned_controllers(setup: Setup, doc: dict, mpc_settings: MPCSettings | None 
 
 
 def _aggregate(per_seed: list, level: float = 0.95) -> dict:
-    """steps_summary of several seeds -> their mean per step and average, with the RMSE's t interval."""
+    """steps_summary of several seeds -> their mean per step and average, with the RMSE's t interval
+    and the worst seed's limit cycle per step and overall (limit_cycle_pp_max [N/m])."""
     from .sweep import _t_interval
 
     first = per_seed[0]
@@ -575,6 +576,12 @@ def _aggregate(per_seed: list, level: float = 0.95) -> dict:
                 row[k] = float(np.mean([m["steps"][j][k] for m in per_seed]))
         steps.append(row)
     avg = {k: float(np.mean([m["average"][k] for m in per_seed])) for k in first["average"]}
+    if "limit_cycle_pp" in first["steps"][0]:
+        # the worst seed per level beside the mean: "no level of any seed above 1 N/m" is a claim
+        # about the worst seed-level, which a mean over seeds hides
+        for j, row in enumerate(steps):
+            row["limit_cycle_pp_max"] = float(max(m["steps"][j]["limit_cycle_pp"] for m in per_seed))
+        avg["limit_cycle_pp_max"] = max(row["limit_cycle_pp_max"] for row in steps)
     rm = np.array([m["average"]["rmse"] for m in per_seed])
     _, lo, hi = _t_interval(rm, level)
     ci = [float(lo), float(hi)] if len(per_seed) > 1 else None
@@ -619,7 +626,8 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
     -------
     dict
         {"records": {name: LoopRecord} of the first seed, "metrics": {name: steps_summary, the mean
-        over seeds, with rmse_ci95 [N/m], seeds and rmse_seeds}, "pid_tuning", "tuning_source",
+        over seeds, with rmse_ci95 [N/m], seeds, rmse_seeds and per step and in the average
+        limit_cycle_pp_max, the worst seed's [N/m]}, "pid_tuning", "tuning_source",
         "seeds", "records_by_seed", "mpc_settings" (the EKF-MPC's settings as it ran, bounds
         resolved); with the Oracle also metrics["Oracle"], "oracle" (its
         settings, seeds, evaluations, wall time) and "oracle_gap" {name: controller minus Oracle
@@ -681,6 +689,7 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
 
 # --- the JSON of `sma-lab compare` and of results.json's control section -------------------------
 STEP_KEYS = ("from", "to", "settled") + metrics.STEP_KEYS
+SEED_KEYS = ("limit_cycle_pp_max",)  # over several seeds: the largest of the seeds' values
 
 
 def control_table(metrics: dict) -> dict:
@@ -703,7 +712,7 @@ def control_table(metrics: dict) -> dict:
         if name not in TABLE_ROWS:
             continue
         out[name] = {"steps": [{k: (bool(s[k]) if k == "settled" else float(s[k]))
-                                for k in STEP_KEYS if k in s} for s in m["steps"]],
+                                for k in STEP_KEYS + SEED_KEYS if k in s} for s in m["steps"]],
                      "average": {k: float(v) for k, v in m["average"].items()}}
         for k in ("rmse_ci95", "seeds", "rmse_seeds"):
             if k in m:

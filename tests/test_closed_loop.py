@@ -220,7 +220,10 @@ def test_reproduce_section_writes_the_contract_keys_and_figures(tmp_path):
             assert {"from", "to", "overshoot_pct", "settling_s", "rmse", "steady_error", "input_tv",
                     "limit_cycle_pp"} <= set(c["steps"][0])
             assert set(c["average"]) == {"overshoot_pct", "settling_s", "rmse", "steady_error", "input_tv",
-                                         "limit_cycle_pp"}
+                                         "limit_cycle_pp", "limit_cycle_pp_max"}
+            # the worst seed per level, never below the mean over seeds, and the worst of all levels
+            assert all(s["limit_cycle_pp_max"] >= s["limit_cycle_pp"] - 1e-12 for s in c["steps"])
+            assert c["average"]["limit_cycle_pp_max"] == max(s["limit_cycle_pp_max"] for s in c["steps"])
         assert (tmp_path / f"control_figure12_{mode}.png").stat().st_size > 0
         # the settings the EKF-MPC ran with (the stored tuning's move weight), not MPCSettings' class defaults
         assert res["details"][mode]["mpc_settings"]["weights"] == "normalised"

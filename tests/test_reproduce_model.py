@@ -73,3 +73,21 @@ def test_report_says_how_each_fit_was_got_and_what_ended_on_a_bound():
     assert ("controllers&#x27; SGPI: the best of 2 swarm runs (seed 2 kept); on a bound of the box: "
             "b0 (upper)") in page
     assert "trades against its offset b3" in page
+
+
+def test_report_shows_each_rows_steady_error_input_variation_and_worst_limit_cycle(tmp_path):
+    from sma_lab.reproduce.report import write_report
+
+    def row(rmse, lc_max):
+        step = {"from": 80.0, "to": 90.0, "overshoot_pct": 1.0, "settling_s": 2.0, "rmse": rmse,
+                "steady_error": 0.25, "input_tv": 3.5, "limit_cycle_pp": 0.5, "limit_cycle_pp_max": lc_max}
+        return {"steps": [step], "average": {k: v for k, v in step.items() if k not in ("from", "to")},
+                "rmse_ci95": [rmse - 0.1, rmse + 0.1], "seeds": 10}
+
+    control = {"paper": {"EKF-MPC": row(3.19, 1.75), "PID": row(3.17, 0.125),
+                         "Feedforward": row(3.25, 0.0625)}}
+    write_report({"control": control}, tmp_path)
+    page = (tmp_path / "report.html").read_text()
+    assert "worst limit cycle, any seed and level [N/m]" in page and "input TV per level [A^2]" in page
+    assert "<td>EKF-MPC</td><td>3.19</td><td>3.09</td><td>3.29</td><td>10</td><td>-</td><td>0.25</td>" \
+           "<td>3.5</td><td>1.75</td>" in page

@@ -211,6 +211,11 @@ def test_compare_uses_the_stored_tuning_and_reports_seeds_intervals_and_the_orac
             assert lo <= c["average"]["rmse"] <= hi
             assert c["average"]["rmse"] == pytest.approx(np.mean(c["rmse_seeds"]))
             assert res["oracle_gap"][name]["rmse_minus_oracle"] >= -1e-9
+            # the worst seed's limit cycle per level, from the seeds' own records
+            per_seed = [recs[name].metrics()["steps"] for recs in res["records_by_seed"]]
+            for j, s in enumerate(c["steps"]):
+                assert s["limit_cycle_pp_max"] == max(p[j]["limit_cycle_pp"] for p in per_seed)
+            assert any(s["limit_cycle_pp_max"] > s["limit_cycle_pp"] for s in c["steps"])  # not the mean
     json.dumps(table, allow_nan=False)
 
 

@@ -138,10 +138,14 @@ def _control(res) -> str:
             if not e:
                 continue
             ci = e.get("rmse_ci95") or [None, None]
-            srows.append((ctrl, e.get("average", {}).get("rmse"), ci[0], ci[1], e.get("seeds"),
-                          dist.get(ctrl, {}).get("rmse_minus_oracle", "-" if ctrl == "Oracle" else None)))
+            a = e.get("average", {})
+            srows.append((ctrl, a.get("rmse"), ci[0], ci[1], e.get("seeds"),
+                          dist.get(ctrl, {}).get("rmse_minus_oracle", "-" if ctrl == "Oracle" else None),
+                          a.get("steady_error"), a.get("input_tv"), a.get("limit_cycle_pp_max")))
         if srows:
-            head = ("row", "average RMSE [N/m]", "95 % low", "95 % high", "seeds", "minus Oracle [N/m]")
+            head = ("row", "average RMSE [N/m]", "95 % low", "95 % high", "seeds", "minus Oracle [N/m]",
+                    "steady error [N/m]", "input TV per level [A^2]",
+                    "worst limit cycle, any seed and level [N/m]")
             out += _table(head, srows)
     out += f"<p>{html.escape(REASONS['table5'])}.</p>"
     ms = c.get("mpc_solve_ms", {})
