@@ -86,8 +86,12 @@ def test_report_shows_each_rows_steady_error_input_variation_and_worst_limit_cyc
 
     control = {"paper": {"EKF-MPC": row(3.19, 1.75), "PID": row(3.17, 0.125),
                          "Feedforward": row(3.25, 0.0625)}}
-    write_report({"control": control}, tmp_path)
+    write_report({"control": {**control, "scenario": {"step_s": 40.0}}}, tmp_path)
     page = (tmp_path / "report.html").read_text()
+    assert "limit-cycle window" not in page  # 40 s levels: the window is the hold's
     assert "worst limit cycle, any seed and level [N/m]" in page and "input TV per level [A^2]" in page
     assert "<td>EKF-MPC</td><td>3.19</td><td>3.09</td><td>3.29</td><td>10</td><td>-</td><td>0.25</td>" \
            "<td>3.5</td><td>1.75</td>" in page
+    write_report({"control": {**control, "scenario": {"step_s": 10.0}}}, tmp_path)  # a quick run's levels
+    page = (tmp_path / "report.html").read_text()
+    assert "the limit-cycle window (a level's last 10 s) covers the whole level" in page

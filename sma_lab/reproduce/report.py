@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .. import paper as P
 from ..io import atomic_write_text
+from ..metrics import DEFAULT_CYCLE_S
 
 REASONS = {
     "y0": "the formulas (and the printed, rounded w0) give 80.617; the paper prints 80.6190",
@@ -147,6 +148,15 @@ def _control(res) -> str:
                     "steady error [N/m]", "input TV per level [A^2]",
                     "worst limit cycle, any seed and level [N/m]")
             out += _table(head, srows)
+    step_s = (c.get("scenario") or {}).get("step_s")
+    if isinstance(step_s, (int, float)) and step_s < 2 * DEFAULT_CYCLE_S:
+        # the limit cycle is judged on a level's last DEFAULT_CYCLE_S: on short levels (a quick run)
+        # that window starts too close to the step to tell a cycle from the step's transient
+        where = ("covers the whole level, the step included" if step_s <= DEFAULT_CYCLE_S else
+                 f"starts only {_fmt(step_s - DEFAULT_CYCLE_S)} s after the step")
+        out += (f"<p>Levels of {_fmt(step_s)} s: the limit-cycle window (a level's last "
+                f"{_fmt(DEFAULT_CYCLE_S)} s) {where}, so the limit-cycle column can measure the step's "
+                "transient rather than a cycle; the full run's 40 s levels judge the hold alone.</p>")
     out += f"<p>{html.escape(REASONS['table5'])}.</p>"
     ms = c.get("mpc_solve_ms", {})
     out += _table(("MPC time per step", "paper [ms]", "kit [ms]"),
