@@ -132,6 +132,11 @@ def _cmd_compare(args) -> int:
     avg = {n: c["average"]["rmse"] for n, c in doc["controllers"].items()}
     print("levels " + ", ".join(f"{v:g}" for v in doc["levels"]) + " N/m; average RMSE "
           + ", ".join(f"{n} {v:.3f}" for n, v in avg.items()) + f" N/m; wrote {out}")
+    worst = {n: v for n, c in doc["controllers"].items()
+             if (v := c["average"].get("limit_cycle_pp_max")) is not None}
+    if worst:
+        print("worst limit cycle (any seed and level) " + ", ".join(f"{n} {v:.2f}" for n, v in worst.items())
+              + " N/m")
     return 0
 
 

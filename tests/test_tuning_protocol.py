@@ -255,3 +255,19 @@ def test_command_line_has_tune_and_compare_seeds(tmp_path, capsys):
     assert main(["tune", "--plant", "paper", "--only", "LQR", "--out", str(tmp_path / "t.json")]) == 2
     assert "LQR" in capsys.readouterr().err
     assert main(["compare", "--json", str(tmp_path / "c.json"), "--seeds", "0"]) == 2
+
+
+def test_compare_prints_each_rows_worst_limit_cycle(tmp_path, monkeypatch, capsys):
+    from sma_lab import pipeline
+    from sma_lab.cli import main
+
+    def summary(params, **kw):
+        row = {"average": {"rmse": 2.5, "limit_cycle_pp_max": 1.25}}
+        return {"levels": [80.0, 90.0], "controllers": {"EKF-MPC": row, "PID": {"average": {"rmse": 3.0,
+                                                                               "limit_cycle_pp_max": 0.5}}}}
+
+    monkeypatch.setattr(pipeline, "compare_summary", summary)
+    assert main(["compare", "--json", str(tmp_path / "c.json")]) == 0
+    out = capsys.readouterr().out
+    assert "average RMSE EKF-MPC 2.500, PID 3.000 N/m" in out
+    assert "worst limit cycle (any seed and level) EKF-MPC 1.25, PID 0.50 N/m" in out
