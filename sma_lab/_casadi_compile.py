@@ -99,34 +99,34 @@ def _build(code_text: str, what: str) -> Path:
         name = os.environ.get("CC", "").strip() or "cc"
         raise CompilerError(f"{what}: compiled evaluation needs a C compiler, and {name!r} is not on PATH "
                             "(install gcc, or set CC)")
-    with tempfile.TemporaryDirectory(prefix="sma-lab-c-") as tmp:
-        src = Path(tmp) / "generated.c"
-        code = code_text.encode()
-        src.write_bytes(code)
-        digest = hashlib.sha256(b"\0".join([code, _compiler_identity(cc).encode(),
-                                            " ".join(FLAGS).encode()])).hexdigest()[:32]
-        folder = _folder()
-        lib = folder / f"{digest}.so"
+    code = code_text.encode()
+    digest = hashlib.sha256(b"\0".join([code, _compiler_identity(cc).encode(),
+                                        " ".join(FLAGS).encode()])).hexdigest()[:32]
+    folder = _folder()
+    lib = folder / f"{digest}.so"
+    if lib.exists():
+        return lib
+    with _exclusive(folder / f"{digest}.lock"), tempfile.TemporaryDirectory(prefix="sma-lab-c-") as tmp:
+        # one process compiles while sweep workers asking at once wait, then load its library
         if lib.exists():
             return lib
-        with _exclusive(folder / f"{digest}.lock"):  # sweep workers asking at once compile it once
-            if lib.exists():
-                return lib
-            kb = len(code) / 1024
-            if kb > ANNOUNCE_KB:
-                print(f"sma-lab: compiling {what} ({kb:.0f} kB of C, once per problem; cached in {folder})",
-                      file=sys.stderr, flush=True)
-            part = folder / f".{digest}.{os.getpid()}.part"
-            t0 = time.perf_counter()
-            try:
-                rc, err = _compile(cc, src, part, what)
-                if rc != 0:
-                    last = (err.strip().splitlines() or [_status(rc)])[-1]
-                    raise CompilerError(f"{what}: {Path(cc).name} failed on CasADi's code: {last}")
-                os.replace(part, lib)
-            finally:
-                part.unlink(missing_ok=True)
-            _build.last_compile_s = time.perf_counter() - t0
+        src = Path(tmp) / "generated.c"  # the source on disk only for a build
+        src.write_bytes(code)
+        kb = len(code) / 1024
+        if kb > ANNOUNCE_KB:
+            print(f"sma-lab: compiling {what} ({kb:.0f} kB of C, once per problem; cached in {folder})",
+                  file=sys.stderr, flush=True)
+        part = folder / f".{digest}.{os.getpid()}.part"
+        t0 = time.perf_counter()
+        try:
+            rc, err = _compile(cc, src, part, what)
+            if rc != 0:
+                last = (err.strip().splitlines() or [_status(rc)])[-1]
+                raise CompilerError(f"{what}: {Path(cc).name} failed on CasADi's code: {last}")
+            os.replace(part, lib)
+        finally:
+            part.unlink(missing_ok=True)
+        _build.last_compile_s = time.perf_counter() - t0
     return lib
 
 
