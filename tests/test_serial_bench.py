@@ -104,8 +104,11 @@ def run_both(url, seed, n=60, **kw):
 
 # --- the readings --------------------------------------------------------------------------------
 def test_readings_over_the_link_are_the_in_process_rigs():
+    # a clean link resends nothing; the reply wait is long enough that a busy host (the emulator's
+    # thread shares this process with the test, two test workers share two cores) cannot make a
+    # slow reply look lost: the default 0.1 s once did, under `make test`
     with emulator(seed=7) as server:
-        got, want, stats = run_both(server.url, 7)
+        got, want, stats = run_both(server.url, 7, timeout_s=2.0)
     assert_same_readings(got, want)
     assert stats["resends"] == 0
     other = [Rig(seed=8).reset()]
