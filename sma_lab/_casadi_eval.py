@@ -20,6 +20,8 @@ import numpy as np
 
 from ._signals import deferred_signals
 
+_F64 = np.dtype(float)
+
 
 class NumericFunction:
     """A CasADi Function (or solver) called on numbers through its own numpy buffers.
@@ -70,6 +72,9 @@ class NumericFunction:
 
     def _set(self, i: int, value) -> None:
         a = self._in[i]
+        if type(value) is np.ndarray and value.dtype is _F64 and value.ndim == 1 and value.size == a.size:
+            a[:] = value  # a solver's vectors, every call: the checks below cost ~2 us an input
+            return
         v = np.asarray(value, dtype=float)
         if v.size == a.size:
             a[:] = v.ravel(order="F")  # CasADi stores column by column

@@ -51,6 +51,19 @@ def test_scalars_and_a_column_for_a_mapped_input_are_spread_as_casadi_does():
         NumericFunction(g)(np.ones(4), P)
 
 
+def test_every_kind_of_vector_argument_gives_the_plain_call_and_a_wrong_size_is_refused():
+    # float64 vectors take a shortcut past the conversion; ints, lists and views must agree with it
+    nf, f = NumericFunction(_f()), _f()
+    M = np.arange(6.0).reshape(2, 3)
+    want = np.asarray(f([1.0, 2.0, 3.0], M)[0])
+    strided = np.array([1.0, 9.0, 2.0, 9.0, 3.0])[::2]
+    for x in (np.array([1.0, 2.0, 3.0]), np.array([1, 2, 3]), [1, 2, 3], strided,
+              np.array([1.0, 2.0, 3.0], dtype=np.float32), np.array([[1.0], [2.0], [3.0]])):
+        assert np.array_equal(nf(x, M)[0], want), x
+    with pytest.raises(ValueError, match="input 'x' needs 3 values, got 4"):
+        nf(np.ones(4), M)
+
+
 def test_the_outputs_are_copies_and_the_function_pickles():
     nf = NumericFunction(_f())
     M = np.eye(2, 3)

@@ -568,7 +568,7 @@ class MPCBase:
 
     def _params(self, x_hat, u_prev, y_ref):
         x_hat = np.asarray(x_hat, dtype=float)
-        if x_hat.shape != (self.model.nx,) or not np.all(np.isfinite(x_hat)):
+        if x_hat.shape != (self.model.nx,) or not np.isfinite(x_hat).all():
             raise ValueError(f"x_hat must be a finite vector of shape ({self.model.nx},)")
         # np.concatenate, not np.r_: np.r_ parses its index each call (~10 us a step here)
         return np.concatenate((x_hat, (check_number("u_prev", u_prev), check_number("y_ref", y_ref))))
