@@ -109,9 +109,11 @@ def _do_mpc_controller(model: StateSpaceModel, s: MPCSettings, compile_in: str |
         return tvp
 
     mpc.set_tvp_fun(tvp_fun)
-    # do-mpc checks its bounds with np.any on casadi values, which casadi 3.8 answers with a FutureWarning
+    # do-mpc checks its bounds with np.any on casadi values, which casadi 3.8 answers with a FutureWarning;
+    # and it warns that rterm is not set: du's weight R is in lterm, through the state u_last (above)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"\ncasadi: a numpy function", category=FutureWarning)
+        warnings.filterwarnings("ignore", message="rterm was not set", category=UserWarning)
         mpc.setup()
     if compile_in is not None:  # do-mpc generates and compiles in the working directory
         import contextlib
