@@ -119,15 +119,27 @@ def _cmd_compare(args) -> int:
     from .io import atomic_write_text, check_output_file, json_text
     from .pipeline import compare_summary
     from .plants.rig import DEFAULT_RIG
+    from .tuning_protocol import load_tuning_file, stored_for_rig
 
     # refuse before spending the run's time
-    inputs = () if args.rig is None else (args.rig,)
+    inputs = tuple(f for f in (args.rig, args.tuning) if f is not None)
     out = check_output_file(args.json, "--json", overwrite=args.force, inputs=inputs)
     params = DEFAULT_RIG if args.rig is None else _load_rig(args.rig)
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.tuning is not None:
+        tuning = load_tuning_file(args.tuning, params)
+    else:
+        tuning = "stored"
+        if stored_for_rig(params) is None:
+            rig = args.rig or "RIG.json"
+            print(f"note: no tuning is stored for this rig, so the PI is fine-tuned on the scored staircase "
+                  f"and the EKF-MPC and the feedforward run at the pipeline's defaults: not the fair "
+                  f"protocol. For that, run `sma-lab tune --plant {rig} --out TUNING.json --workers 2` "
+                  f"(about half an hour) and pass --tuning TUNING.json", file=sys.stderr)
     doc = {"rig": args.rig, **compare_summary(params, seed=args.seed, quick=args.quick, seeds=args.seeds,
-                                              oracle=not args.no_oracle, compiled=args.compiled)}
+                                              oracle=not args.no_oracle, compiled=args.compiled,
+                                              tuning=tuning)}
     atomic_write_text(out, json_text(doc), overwrite=args.force)
     avg = {n: c["average"]["rmse"] for n, c in doc["controllers"].items()}
     print("levels " + ", ".join(f"{v:g}" for v in doc["levels"]) + " N/m; average RMSE "
@@ -169,6 +181,10 @@ def _cmd_tune(args) -> int:
         ext = f"; extended {len(r['extended'])}x" if r["extended"] else ""
         print(f"{c}: {r['chosen']} score {r['score']:.4f} N/m{ext}")
     print(f"wrote {out} ({doc['wall_s']} s)")
+    if params is not None:  # a rig file: how to score it (a tuning in the package is found by its rig)
+        given = "" if args.out is None and not args.quick else f" --tuning {shlex.quote(str(out))}"
+        print(f"score it on Table 5: sma-lab compare --rig {shlex.quote(args.plant)}{given} "
+              "--json RESULT.json")
     return 0
 
 
@@ -370,6 +386,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the EKF-MPC's functions compiled by cc (the same numbers, less time per solve; "
                         "about a minute of compiling the first time on a machine)")
     c.add_argument("--quick", action="store_true", help="10 s per level instead of 40 s")
+    c.add_argument("--tuning", default=None,
+                   help="a tuning document of this rig written by `sma-lab tune --out` (default: the one "
+                        "stored in the package for this rig, if any)")
     c.add_argument("--force", action="store_true", help="replace an existing --json file")
     c.set_defaults(func=_cmd_compare)
     tu = sub.add_parser("tune", help="tune every controller by the fair protocol and store the result")

@@ -766,7 +766,7 @@ def oracle_rows(res: dict) -> dict:
 
 
 def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool = False, seeds: int = 1,
-                    oracle: bool = True, compiled: bool = False) -> dict:
+                    oracle: bool = True, compiled: bool = False, tuning="stored") -> dict:
     """The whole pipeline on a rig, as `sma-lab compare` writes it.
 
     Parameters
@@ -783,6 +783,9 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
         Run the Oracle (oracle_budget) and report every controller's distance to it.
     compiled : bool
         The EKF-MPC's functions as compiled machine code (MPCSettings.compiled; compare).
+    tuning : "stored", dict or None
+        As compare's: the package's stored tuning of this rig when there is one, a tuning document
+        (sma_lab.tuning_protocol.load_tuning_file), or None (the relay-based fallback).
 
     Returns
     -------
@@ -799,7 +802,8 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
     scenario = setup.scenario(10.0 if quick else 40.0)
     o_settings, o_seeds = oracle_budget(quick)
     res = compare(setup, scenario, seeds=[seed + i for i in range(seeds)],
-                  oracle=o_settings if oracle else None, oracle_seeds=min(o_seeds, seeds), compiled=compiled)
+                  oracle=o_settings if oracle else None, oracle_seeds=min(o_seeds, seeds), compiled=compiled,
+                  tuning=tuning)
     tun = res["pid_tuning"]
     ident = identify_rig(params, seed)
     mpc_runs = [recs["EKF-MPC"] for recs in res["records_by_seed"]]

@@ -569,6 +569,59 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     return doc
 
 
+def load_tuning_file(path, params=None) -> dict:
+    """A tuning document from a file (`sma-lab tune --out`), checked against the plant it is for.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The JSON file.
+    params : sma_lab.plants.rig.RigParams, optional
+        The rig it must have been made for (None: paper mode).
+
+    Returns
+    -------
+    dict
+        The document, with "path" set to the file. ValueError naming the file otherwise: not JSON,
+        not a tuning document, or made for another plant (the differing fields named).
+    """
+    from .io import read_json
+
+    doc = read_json(path, "tuning file")
+
+    def number(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    ctl = doc.get("controllers") if isinstance(doc, dict) else None
+    start = doc.get("pi_start") if isinstance(doc, dict) else None
+    ok = (isinstance(ctl, dict) and ctl and isinstance(start, dict)
+          and all(number(start.get(k)) and start[k] > 0 for k in ("Ku", "Pu"))
+          and all(isinstance(r, dict) and isinstance(r.get("chosen"), dict)
+                  and all(number(v) for v in r["chosen"].values()) for r in ctl.values()))
+    if not ok:
+        raise ValueError(f"{path}: not a tuning document of `sma-lab tune` (it needs 'controllers', each "
+                         "with its 'chosen' numbers, and 'pi_start' with Ku and Pu > 0)")
+    unknown = sorted(set(ctl) - set(CONTROLLERS))
+    if unknown:
+        raise ValueError(f"{path}: unknown controller(s) {', '.join(unknown)} "
+                         f"(known: {', '.join(CONTROLLERS)})")
+    if "PID" in ctl and not all(ctl["PID"]["chosen"].get(k, 0) > 0 for k in ("Kp", "Ti")):
+        raise ValueError(f"{path}: the PID's chosen point needs Kp > 0 and Ti > 0")
+    if params is None:
+        if doc.get("plant") != "paper":
+            raise ValueError(f"{path}: made for the plant {doc.get('plant')!r}, not for paper mode")
+    else:
+        got, want = doc.get("rig_params"), _params_dict(params)
+        if not isinstance(got, dict):
+            raise ValueError(f"{path}: made for the plant {doc.get('plant')!r}, not for a rig "
+                             "(no rig_params)")
+        diff = [f"{k} {got.get(k)!r} there, {v!r} here" for k, v in want.items() if got.get(k) != v]
+        if diff:
+            raise ValueError(f"{path}: made for another rig ({'; '.join(diff[:4])}"
+                             + (f"; {len(diff) - 4} more" if len(diff) > 4 else "") + ")")
+    return {**doc, "path": str(path)}
+
+
 def _params_dict(params) -> dict:
     from dataclasses import fields
 
@@ -635,13 +688,27 @@ def stored_for(setup):
     dict or None
         The tuning document (load_stored).
     """
-    from importlib import resources
-
     if setup.mode == "paper":
         return load_stored("paper")
     params = getattr(setup.plant_factory(), "params", None)
-    if params is None:
-        return None
+    return None if params is None else stored_for_rig(params)
+
+
+def stored_for_rig(params):
+    """The package's stored tuning made for a rig of these RigParams (not a --quick one), or None.
+
+    Parameters
+    ----------
+    params : sma_lab.plants.rig.RigParams
+        The rig.
+
+    Returns
+    -------
+    dict or None
+        The tuning document (load_stored).
+    """
+    from importlib import resources
+
     want = _params_dict(params)
     folder = resources.files("sma_lab") / "data" / "tuning"
     if not folder.is_dir():

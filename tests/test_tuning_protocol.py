@@ -271,3 +271,90 @@ def test_compare_prints_each_rows_worst_limit_cycle(tmp_path, monkeypatch, capsy
     out = capsys.readouterr().out
     assert "average RMSE EKF-MPC 2.500, PID 3.000 N/m" in out
     assert "worst limit cycle (any seed and level) EKF-MPC 1.25, PID 0.50 N/m" in out
+
+
+def _shipped(name):
+    from sma_lab.plants.rig import load_rig_params
+
+    return load_rig_params(str(tp.TUNING_DIR.parent / "rigs" / f"{name}.json"))
+
+
+def test_a_tuning_file_is_checked_against_its_rig_and_its_form(tmp_path):
+    from sma_lab.plants.rig import DEFAULT_RIG
+
+    stored = json.loads((tp.TUNING_DIR / "thick_wire.json").read_text(encoding="utf-8"))
+    good = tmp_path / "t.json"
+    good.write_text(json.dumps(stored), encoding="utf-8")
+    doc = tp.load_tuning_file(good, _shipped("thick_wire"))
+    assert doc["path"] == str(good) and doc["controllers"] == stored["controllers"]
+    other = r"t\.json: made for another rig \(.*d_wire 0\.0008 there, 0\.00075 here.*more\)"
+    with pytest.raises(ValueError, match=other):
+        tp.load_tuning_file(good, DEFAULT_RIG)
+    with pytest.raises(ValueError, match=r"made for the plant 'thick_wire', not for paper mode"):
+        tp.load_tuning_file(good)
+    paper = tmp_path / "paper.json"
+    paper.write_text((tp.TUNING_DIR / "paper.json").read_text(encoding="utf-8"), encoding="utf-8")
+    assert tp.load_tuning_file(paper)["plant"] == "paper"
+    with pytest.raises(ValueError, match="not for a rig"):
+        tp.load_tuning_file(paper, DEFAULT_RIG)
+
+    def bad(obj, match):
+        f = tmp_path / "bad.json"
+        f.write_text(obj if isinstance(obj, str) else json.dumps(obj), encoding="utf-8")
+        with pytest.raises(ValueError, match=match):
+            tp.load_tuning_file(f, _shipped("thick_wire"))
+
+    bad("{", r"bad\.json: not valid JSON")
+    bad([1, 2], "not a tuning document of `sma-lab tune`")
+    bad({**stored, "pi_start": {"Ku": 0.1}}, "not a tuning document")
+    bad({**stored, "controllers": {"PID": {"chosen": {"Kp": "0.05", "Ti": 4.0}}}}, "not a tuning document")
+    bad({**stored, "controllers": {"PID": {"chosen": {"Kp": True, "Ti": 4.0}}}}, "not a tuning document")
+    bad({**stored, "controllers": {"LQR": {"chosen": {"K": 1.0}}}}, r"unknown controller\(s\) LQR")
+    bad({**stored, "controllers": {"PID": {"chosen": {"Kp": -0.05, "Ti": 4.0}}}}, "Kp > 0 and Ti > 0")
+
+
+def test_compare_takes_a_tuning_file_and_says_when_there_is_none(tmp_path, monkeypatch, capsys):
+    from sma_lab import pipeline
+    from sma_lab.cli import main
+
+    seen = []
+
+    def summary(params, **kw):
+        seen.append((params, kw["tuning"]))
+        return {"levels": [80.0, 90.0], "controllers": {"PID": {"average": {"rmse": 3.0}}}}
+
+    monkeypatch.setattr(pipeline, "compare_summary", summary)
+    rigs = tp.TUNING_DIR.parent / "rigs"
+    stored = json.loads((tp.TUNING_DIR / "thick_wire.json").read_text(encoding="utf-8"))
+    mine = tmp_path / "mine.json"
+    mine.write_text(json.dumps(stored), encoding="utf-8")
+    assert main(["compare", "--rig", str(rigs / "thick_wire.json"), "--tuning", str(mine),
+                 "--json", str(tmp_path / "a.json")]) == 0
+    assert seen[-1][1]["path"] == str(mine) and "note:" not in capsys.readouterr().err
+    # a shipped rig: its stored tuning is found, no note
+    assert main(["compare", "--rig", str(rigs / "slow_sensor.json"), "--json", str(tmp_path / "b.json")]) == 0
+    assert seen[-1][1] == "stored" and "note:" not in capsys.readouterr().err
+    # a rig of one's own: one line on what runs instead of the protocol, and how to tune it
+    own = tmp_path / "own.json"
+    own.write_text(json.dumps({"m_load": 0.3}), encoding="utf-8")
+    assert main(["compare", "--rig", str(own), "--json", str(tmp_path / "c.json")]) == 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "not the fair protocol" in err
+    assert f"sma-lab tune --plant {own} --out TUNING.json" in err and "--tuning TUNING.json" in err
+    # a tuning of another rig is refused by name before any run, and nothing is written
+    n = len(seen)
+    d = tmp_path / "d.json"
+    assert main(["compare", "--rig", str(own), "--tuning", str(mine), "--json", str(d)]) == 2
+    assert "mine.json: made for another rig" in capsys.readouterr().err
+    assert len(seen) == n and not d.exists()
+
+
+def test_compare_summary_runs_the_controllers_of_a_tuning_document(tmp_path):
+    stored = json.loads((tp.TUNING_DIR / "thick_wire.json").read_text(encoding="utf-8"))
+    stored["controllers"]["PID"]["chosen"]["Kp"] *= 0.5  # not the stored point: this one must run
+    f = tmp_path / "half.json"
+    f.write_text(json.dumps(stored), encoding="utf-8")
+    params = _shipped("thick_wire")
+    out = pl.compare_summary(params, quick=True, oracle=False, tuning=tp.load_tuning_file(f, params))
+    assert out["pid"]["Kp"] == stored["controllers"]["PID"]["chosen"]["Kp"]
+    assert str(f) in out["tuning"]
