@@ -133,10 +133,11 @@ def _cmd_compare(args) -> int:
         tuning = "stored"
         if stored_for_rig(params) is None:
             rig = args.rig or "RIG.json"
-            print(f"note: no tuning is stored for this rig, so the PI is fine-tuned on the scored staircase "
-                  f"and the EKF-MPC and the feedforward run at the pipeline's defaults: not the fair "
-                  f"protocol. For that, run `sma-lab tune --plant {rig} --out TUNING.json --workers 2` "
-                  f"(about half an hour) and pass --tuning TUNING.json", file=sys.stderr)
+            print(f"note: no tuning is stored for this rig, so every controller runs with the default rig's "
+                  f"tuning carried over (the EKF-MPC's normalised weights and the feedforward's knobs as "
+                  f"they are, the PI as the same multiples of this rig's relay ZN-PI), none tuned on this "
+                  f"rig. For a tuning of its own, run `sma-lab tune --plant {rig} --out TUNING.json "
+                  f"--workers 2` (about half an hour) and pass --tuning TUNING.json", file=sys.stderr)
     doc = {"rig": args.rig, **compare_summary(params, seed=args.seed, quick=args.quick, seeds=args.seeds,
                                               oracle=not args.no_oracle, compiled=args.compiled,
                                               tuning=tuning)}

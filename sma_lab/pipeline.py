@@ -612,8 +612,10 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
     seeds : sequence of int, optional
         The plant's noise seeds (default: the set-up's own plant only).
     tuning : "stored", dict or None
-        "stored": the stored tuning of this plant when there is one (sma_lab.tuning_protocol),
-        a tuning document, or None: the relay-based tuning (and default MPC/feedforward settings).
+        "stored": the stored tuning of this plant when there is one (sma_lab.tuning_protocol), on
+        a rig without one the default rig's carried over (tuning_protocol.carried_over); a tuning
+        document; or None: the relay-based tuning fine-tuned on this scenario (and default
+        MPC/feedforward settings).
     oracle : sma_lab.control.oracle.OracleSettings, optional
         Run the Oracle (with these settings) on the first ``oracle_seeds`` seeds.
     oracle_seeds : int
@@ -639,6 +641,13 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
 
     scenario = setup.scenario() if scenario is None else scenario
     doc = stored_tuning(setup) if isinstance(tuning, str) and tuning == "stored" else tuning
+    if doc is None and isinstance(tuning, str) and setup.mode == "rig" and pid_tuning is None:
+        # a rig of one's own, not tuned yet: the default rig's tuning carried over (the MPC's weights
+        # are normalised), so that no controller is tuned on the staircase it is scored on
+        from .tuning_protocol import carried_over, load_stored
+
+        base = load_stored("rig")
+        doc = None if base is None else carried_over(base, setup)
     if doc is not None and pid_tuning is None:
         ctrls, tun = tuned_controllers(setup, doc, mpc_settings, rti, compiled)
         source = f"{doc.get('path', 'a tuning document')} ({doc.get('command', '?')})"

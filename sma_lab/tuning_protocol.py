@@ -569,6 +569,37 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     return doc
 
 
+def carried_over(doc: dict, setup) -> dict:
+    """A plant's tuning carried over to another plant, none of it tuned there.
+
+    The EKF-MPC's knobs (normalised weights, so they carry across rigs) and the feedforward's are
+    kept as they are; the PI keeps the same multiples of its Ziegler-Nichols start, taken from the
+    new plant's own relay experiment (pi_start).
+
+    Parameters
+    ----------
+    doc : dict
+        The tuning document (load_stored, load_tuning_file).
+    setup : sma_lab.pipeline.Setup
+        The plant it is carried over to.
+
+    Returns
+    -------
+    dict
+        A tuning document for the new plant ("carried_over_from": the source's path).
+    """
+    start = pi_start(setup)
+    chosen = {c: dict(r["chosen"]) for c, r in doc["controllers"].items()}
+    if "PID" in chosen:
+        old = doc["pi_start"]
+        chosen["PID"] = {"Kp": chosen["PID"]["Kp"] / old["Kp"] * start["Kp"],
+                         "Ti": chosen["PID"]["Ti"] / old["Ti"] * start["Ti"]}
+    src = doc.get("path", "a tuning document")
+    return {"plant": None, "pi_start": {"rule": "ZN_RULES['pi']", **{k: float(v) for k, v in start.items()}},
+            "controllers": {c: {"chosen": p} for c, p in chosen.items()}, "carried_over_from": src,
+            "command": doc.get("command", "?"), "path": f"{src}, carried over to this plant"}
+
+
 def load_tuning_file(path, params=None) -> dict:
     """A tuning document from a file (`sma-lab tune --out`), checked against the plant it is for.
 

@@ -339,7 +339,7 @@ def test_compare_takes_a_tuning_file_and_says_when_there_is_none(tmp_path, monke
     own.write_text(json.dumps({"m_load": 0.3}), encoding="utf-8")
     assert main(["compare", "--rig", str(own), "--json", str(tmp_path / "c.json")]) == 0
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "not the fair protocol" in err
+    assert len(err.splitlines()) == 1 and "the default rig's tuning carried over" in err
     assert f"sma-lab tune --plant {own} --out TUNING.json" in err and "--tuning TUNING.json" in err
     # a tuning of another rig is refused by name before any run, and nothing is written
     n = len(seen)
@@ -358,3 +358,24 @@ def test_compare_summary_runs_the_controllers_of_a_tuning_document(tmp_path):
     out = pl.compare_summary(params, quick=True, oracle=False, tuning=tp.load_tuning_file(f, params))
     assert out["pid"]["Kp"] == stored["controllers"]["PID"]["chosen"]["Kp"]
     assert str(f) in out["tuning"]
+
+
+def test_a_rig_without_a_tuning_gets_the_default_rigs_carried_over(tmp_path):
+    from sma_lab.plants.rig import load_rig_params
+
+    own = tmp_path / "own.json"
+    own.write_text(json.dumps({"d_wire": 0.6e-3, "m_load": 0.25, "A_s": 68.0, "A_f": 88.0, "M_s": 62.0,
+                               "M_f": 48.0, "I_max": 1.1}), encoding="utf-8")
+    params = load_rig_params(own)
+    assert tp.stored_for_rig(params) is None
+    base = tp.load_stored("rig")
+    out = pl.compare_summary(params, quick=True, oracle=False)
+    assert "rig.json, carried over to this plant" in out["tuning"]
+    mpc = base["controllers"]["EKF-MPC"]["chosen"]
+    assert all(out["mpc_settings"][k] == v for k, v in mpc.items())  # the normalised knobs as they are
+    # the PI: the default rig's multiples of its ZN-PI start, on this rig's own relay experiment
+    start = tp.pi_start(pl.rig_setup(params))
+    kp, ti = (base["controllers"]["PID"]["chosen"][k] / base["pi_start"][k] for k in ("Kp", "Ti"))
+    assert out["pid"]["Kp"] == pytest.approx(kp * start["Kp"], rel=1e-12)
+    assert out["pid"]["Ti_s"] == pytest.approx(ti * start["Ti"], rel=1e-12)
+    assert start["Kp"] != pytest.approx(base["pi_start"]["Kp"], rel=1e-3)  # another rig, another start
