@@ -137,7 +137,7 @@ def _cmd_compare(args) -> int:
                   f"tuning carried over (the EKF-MPC's normalised weights and the feedforward's knobs as "
                   f"they are, the PI as the same multiples of this rig's relay ZN-PI), none tuned on this "
                   f"rig. For a tuning of its own, run `sma-lab tune --plant {rig} --out TUNING.json "
-                  f"--workers 2` (about half an hour) and pass --tuning TUNING.json", file=sys.stderr)
+                  f"--workers 2` (30-40 min) and pass --tuning TUNING.json", file=sys.stderr)
     doc = {"rig": args.rig, **compare_summary(params, seed=args.seed, quick=args.quick, seeds=args.seeds,
                                               oracle=not args.no_oracle, compiled=args.compiled,
                                               tuning=tuning)}
