@@ -360,14 +360,11 @@ def test_compare_summary_runs_the_controllers_of_a_tuning_document(tmp_path):
     assert str(f) in out["tuning"]
 
 
-def test_a_rig_without_a_tuning_gets_the_default_rigs_carried_over(tmp_path):
-    from sma_lab.plants.rig import load_rig_params
-
-    own = tmp_path / "own.json"
-    own.write_text(json.dumps({"d_wire": 0.6e-3, "m_load": 0.25, "A_s": 68.0, "A_f": 88.0, "M_s": 62.0,
-                               "M_f": 48.0, "I_max": 1.1}), encoding="utf-8")
-    params = load_rig_params(own)
-    assert tp.stored_for_rig(params) is None
+def test_a_rig_without_a_tuning_gets_the_default_rigs_carried_over(monkeypatch):
+    # the thick wire as if it had no stored tuning (its identification is in the cache already)
+    params = _shipped("thick_wire")
+    assert tp.stored_for_rig(params) is not None
+    monkeypatch.setattr(tp, "stored_for_rig", lambda p: None)
     base = tp.load_stored("rig")
     out = pl.compare_summary(params, quick=True, oracle=False)
     assert "rig.json, carried over to this plant" in out["tuning"]
