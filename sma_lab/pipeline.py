@@ -793,8 +793,9 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
     compiled : bool
         The EKF-MPC's functions as compiled machine code (MPCSettings.compiled; compare).
     tuning : "stored", dict or None
-        As compare's: the package's stored tuning of this rig when there is one, a tuning document
-        (sma_lab.tuning_protocol.load_tuning_file), or None (the relay-based fallback).
+        As compare's: the package's stored tuning of this rig when there is one, else the default
+        rig's carried over (sma_lab.tuning_protocol.carried_over); a tuning document
+        (sma_lab.tuning_protocol.load_tuning_file); or None (the relay-based fallback).
 
     Returns
     -------
