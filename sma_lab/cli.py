@@ -150,6 +150,8 @@ def _cmd_compare(args) -> int:
     if worst:
         print("worst limit cycle (any seed and level) " + ", ".join(f"{n} {v:.2f}" for n, v in worst.items())
               + " N/m")
+    if doc.get("tuning"):
+        print(f"tuning: {doc['tuning']}")
     return 0
 
 

@@ -589,6 +589,25 @@ def _aggregate(per_seed: list, level: float = 0.95) -> dict:
             "rmse_seeds": [float(v) for v in rm]}
 
 
+def _with_default_rig(doc, setup: Setup) -> tuple:
+    """(doc, missing): a rig's tuning with every controller it leaves out (all of them when doc is
+    None, a `tune --only` document's others) taken from the default rig's, carried over
+    (tuning_protocol.carried_over: the MPC's weights are normalised). So no controller of a rig of
+    one's own is tuned on the staircase it is scored on, nor left at defaults tuned for no rig."""
+    from .tuning_protocol import CONTROLLERS as TUNED
+    from .tuning_protocol import carried_over, load_stored
+
+    missing = tuple(c for c in TUNED if doc is None or c not in doc["controllers"])
+    base = load_stored("rig") if missing else None
+    if base is None:
+        return doc, ()
+    base = carried_over(base, setup)
+    if doc is None:
+        return base, missing
+    filled = {c: base["controllers"][c] for c in missing if c in base["controllers"]}
+    return {**doc, "controllers": {**filled, **doc["controllers"]}}, missing
+
+
 def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAULT_BAND,
             mpc_settings: MPCSettings | None = None, pid_tuning: PIDTuning | None = None,
             rti: bool = False, seeds=None, tuning="stored", oracle=None, oracle_seeds: int = 0,
@@ -641,16 +660,14 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
 
     scenario = setup.scenario() if scenario is None else scenario
     doc = stored_tuning(setup) if isinstance(tuning, str) and tuning == "stored" else tuning
-    if doc is None and isinstance(tuning, str) and setup.mode == "rig" and pid_tuning is None:
-        # a rig of one's own, not tuned yet: the default rig's tuning carried over (the MPC's weights
-        # are normalised), so that no controller is tuned on the staircase it is scored on
-        from .tuning_protocol import carried_over, load_stored
-
-        base = load_stored("rig")
-        doc = None if base is None else carried_over(base, setup)
+    missing = ()
+    if setup.mode == "rig" and pid_tuning is None and (isinstance(tuning, str) or doc is not None):
+        doc, missing = _with_default_rig(doc, setup)
     if doc is not None and pid_tuning is None:
         ctrls, tun = tuned_controllers(setup, doc, mpc_settings, rti, compiled)
         source = f"{doc.get('path', 'a tuning document')} ({doc.get('command', '?')})"
+        if missing and "carried_over_from" not in doc:
+            source += f"; {', '.join(missing)} carried over from sma_lab/data/tuning/rig.json"
     else:
         tun = tune_setup_pid(setup, scenario) if pid_tuning is None else pid_tuning
         ctrls = make_controllers(setup, scenario, mpc_settings, tun, rti, compiled=compiled)

@@ -321,7 +321,8 @@ def test_compare_takes_a_tuning_file_and_says_when_there_is_none(tmp_path, monke
 
     def summary(params, **kw):
         seen.append((params, kw["tuning"]))
-        return {"levels": [80.0, 90.0], "controllers": {"PID": {"average": {"rmse": 3.0}}}}
+        return {"levels": [80.0, 90.0], "controllers": {"PID": {"average": {"rmse": 3.0}}},
+                "tuning": "mine.json (sma-lab tune ...)"}
 
     monkeypatch.setattr(pipeline, "compare_summary", summary)
     rigs = tp.TUNING_DIR.parent / "rigs"
@@ -330,7 +331,9 @@ def test_compare_takes_a_tuning_file_and_says_when_there_is_none(tmp_path, monke
     mine.write_text(json.dumps(stored), encoding="utf-8")
     assert main(["compare", "--rig", str(rigs / "thick_wire.json"), "--tuning", str(mine),
                  "--json", str(tmp_path / "a.json")]) == 0
-    assert seen[-1][1]["path"] == str(mine) and "note:" not in capsys.readouterr().err
+    cap = capsys.readouterr()
+    assert seen[-1][1]["path"] == str(mine) and "note:" not in cap.err
+    assert "tuning: mine.json (sma-lab tune ...)" in cap.out  # which tuning ran, on the terminal too
     # a shipped rig: its stored tuning is found, no note
     assert main(["compare", "--rig", str(rigs / "slow_sensor.json"), "--json", str(tmp_path / "b.json")]) == 0
     assert seen[-1][1] == "stored" and "note:" not in capsys.readouterr().err
@@ -357,7 +360,16 @@ def test_compare_summary_runs_the_controllers_of_a_tuning_document(tmp_path):
     params = _shipped("thick_wire")
     out = pl.compare_summary(params, quick=True, oracle=False, tuning=tp.load_tuning_file(f, params))
     assert out["pid"]["Kp"] == stored["controllers"]["PID"]["chosen"]["Kp"]
-    assert str(f) in out["tuning"]
+    assert str(f) in out["tuning"] and "carried over" not in out["tuning"]
+    assert out["mpc_settings"]["R"] == stored["controllers"]["EKF-MPC"]["chosen"]["R"]
+    # a `tune --only PID` document: the controllers it leaves out come from the default rig's tuning
+    stored["controllers"] = {"PID": stored["controllers"]["PID"]}
+    f.write_text(json.dumps(stored), encoding="utf-8")
+    out = pl.compare_summary(params, quick=True, oracle=False, tuning=tp.load_tuning_file(f, params))
+    assert out["pid"]["Kp"] == stored["controllers"]["PID"]["chosen"]["Kp"]
+    assert out["tuning"].endswith("; Feedforward, EKF-MPC carried over from sma_lab/data/tuning/rig.json")
+    rig = tp.load_stored("rig")["controllers"]["EKF-MPC"]["chosen"]
+    assert all(out["mpc_settings"][k] == v for k, v in rig.items())
 
 
 def test_a_rig_without_a_tuning_gets_the_default_rigs_carried_over(monkeypatch):
