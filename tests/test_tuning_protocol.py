@@ -363,13 +363,19 @@ def test_compare_summary_runs_the_controllers_of_a_tuning_document(tmp_path):
     assert str(f) in out["tuning"] and "carried over" not in out["tuning"]
     assert out["mpc_settings"]["R"] == stored["controllers"]["EKF-MPC"]["chosen"]["R"]
     # a `tune --only PID` document: the controllers it leaves out come from the default rig's tuning
+    # (a short staircase: what is checked is which controllers run)
+    from sma_lab.loop import Scenario
+
     stored["controllers"] = {"PID": stored["controllers"]["PID"]}
     f.write_text(json.dumps(stored), encoding="utf-8")
-    out = pl.compare_summary(params, quick=True, oracle=False, tuning=tp.load_tuning_file(f, params))
-    assert out["pid"]["Kp"] == stored["controllers"]["PID"]["chosen"]["Kp"]
-    assert out["tuning"].endswith("; Feedforward, EKF-MPC carried over from sma_lab/data/tuning/rig.json")
+    setup = pl.rig_setup(params)
+    res = pl.compare(setup, Scenario(levels=setup.levels[:2], step_s=2.0, Ts=setup.preset.thermal.Ts),
+                     tuning=tp.load_tuning_file(f, params))
+    assert res["pid_tuning"].gains.Kp == stored["controllers"]["PID"]["chosen"]["Kp"]
+    carried = "; Feedforward, EKF-MPC carried over from sma_lab/data/tuning/rig.json"
+    assert res["tuning_source"].endswith(carried)
     rig = tp.load_stored("rig")["controllers"]["EKF-MPC"]["chosen"]
-    assert all(out["mpc_settings"][k] == v for k, v in rig.items())
+    assert all(res["mpc_settings"][k] == v for k, v in rig.items())
 
 
 def test_a_rig_without_a_tuning_gets_the_default_rigs_carried_over(monkeypatch):
