@@ -590,22 +590,24 @@ def _aggregate(per_seed: list, level: float = 0.95) -> dict:
 
 
 def _with_default_rig(doc, setup: Setup) -> tuple:
-    """(doc, missing): a rig's tuning with every controller it leaves out (all of them when doc is
+    """(doc, note): a rig's tuning with every controller it leaves out (all of them when doc is
     None, a `tune --only` document's others) taken from the default rig's, carried over
-    (tuning_protocol.carried_over: the MPC's weights are normalised). So no controller of a rig of
-    one's own is tuned on the staircase it is scored on, nor left at defaults tuned for no rig."""
+    (tuning_protocol.carried_over: the MPC's weights are normalised), and what the tuning source
+    adds to say so ("" when nothing is). So no controller of a rig of one's own is tuned on the
+    staircase it is scored on, nor left at defaults tuned for no rig."""
     from .tuning_protocol import CONTROLLERS as TUNED
     from .tuning_protocol import carried_over, load_stored
 
-    missing = tuple(c for c in TUNED if doc is None or c not in doc["controllers"])
+    missing = [c for c in TUNED if doc is None or c not in doc["controllers"]]
     base = load_stored("rig") if missing else None
     if base is None:
-        return doc, ()
-    base = carried_over(base, setup)
+        return doc, ""
+    moved = carried_over(base, setup)
     if doc is None:
-        return base, missing
-    filled = {c: base["controllers"][c] for c in missing if c in base["controllers"]}
-    return {**doc, "controllers": {**filled, **doc["controllers"]}}, missing
+        return moved, ""  # its path says it is carried over
+    filled = {c: moved["controllers"][c] for c in missing if c in moved["controllers"]}
+    return ({**doc, "controllers": {**filled, **doc["controllers"]}},
+            f"; {', '.join(filled)} carried over from {base['path']}")
 
 
 def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAULT_BAND,
@@ -660,14 +662,12 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
 
     scenario = setup.scenario() if scenario is None else scenario
     doc = stored_tuning(setup) if isinstance(tuning, str) and tuning == "stored" else tuning
-    missing = ()
+    note = ""
     if setup.mode == "rig" and pid_tuning is None and (isinstance(tuning, str) or doc is not None):
-        doc, missing = _with_default_rig(doc, setup)
+        doc, note = _with_default_rig(doc, setup)
     if doc is not None and pid_tuning is None:
         ctrls, tun = tuned_controllers(setup, doc, mpc_settings, rti, compiled)
-        source = f"{doc.get('path', 'a tuning document')} ({doc.get('command', '?')})"
-        if missing and "carried_over_from" not in doc:
-            source += f"; {', '.join(missing)} carried over from sma_lab/data/tuning/rig.json"
+        source = f"{doc.get('path', 'a tuning document')} ({doc.get('command', '?')}){note}"
     else:
         tun = tune_setup_pid(setup, scenario) if pid_tuning is None else pid_tuning
         ctrls = make_controllers(setup, scenario, mpc_settings, tun, rti, compiled=compiled)
