@@ -119,7 +119,7 @@ def _cmd_compare(args) -> int:
     from .io import atomic_write_text, check_output_file, json_text
     from .pipeline import compare_summary
     from .plants.rig import DEFAULT_RIG
-    from .tuning_protocol import load_tuning_file, stored_for_rig
+    from .tuning_protocol import beside, load_tuning_file, stored_for_rig
 
     # refuse before spending the run's time
     inputs = tuple(f for f in (args.rig, args.tuning) if f is not None)
@@ -127,8 +127,11 @@ def _cmd_compare(args) -> int:
     params = DEFAULT_RIG if args.rig is None else _load_rig(args.rig)
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    own = None if args.rig is None else beside(args.rig)  # where `sma-lab tune --plant RIG` writes
     if args.tuning is not None:
         tuning = load_tuning_file(args.tuning, params)
+    elif own is not None and own.is_file():
+        tuning = load_tuning_file(own, params)
     else:
         tuning = "stored"
         if stored_for_rig(params) is None:
@@ -136,8 +139,11 @@ def _cmd_compare(args) -> int:
             print(f"note: no tuning is stored for this rig, so every controller runs with the default rig's "
                   f"tuning carried over (the EKF-MPC's normalised weights and the feedforward's knobs as "
                   f"they are, the PI as the same multiples of this rig's relay ZN-PI), none tuned on this "
-                  f"rig. For a tuning of its own, run `sma-lab tune --plant {rig} --out TUNING.json "
-                  f"--workers 2` (30-40 min) and pass --tuning TUNING.json", file=sys.stderr)
+                  f"rig. For a tuning of its own, run `sma-lab tune --plant {rig} --workers 2` (30-40 min): "
+                  f"it writes {beside(rig)}, which compare then uses", file=sys.stderr)
+    if isinstance(tuning, dict) and tuning.get("quick"):
+        print(f"note: {tuning['path']} is a --quick smoke run of the protocol (10 s levels, one seed, a "
+              "narrow grid), not a tuning to score by", file=sys.stderr)
     doc = {"rig": args.rig, **compare_summary(params, seed=args.seed, quick=args.quick, seeds=args.seeds,
                                               oracle=not args.no_oracle, compiled=args.compiled,
                                               tuning=tuning)}
@@ -160,15 +166,16 @@ def _cmd_tune(args) -> int:
     from pathlib import Path
 
     from .io import check_output_file
-    from .tuning_protocol import CONTROLLERS, TUNING_DIR, tune
+    from .tuning_protocol import CONTROLLERS, beside, default_out, tune
 
     if args.plant in ("paper", "rig"):
-        name, params, inputs = args.plant, None, ()
+        name, params, inputs, rig_file = args.plant, None, (), None
     else:
-        name, params, inputs = Path(args.plant).stem, _load_rig(args.plant), (args.plant,)
+        rig_file = args.plant
+        name, params, inputs = Path(rig_file).stem, _load_rig(rig_file), (rig_file,)
         if name in ("paper", "rig"):
             raise ValueError(f"--plant {args.plant}: a rig file may not be named {name}.json")
-    out = TUNING_DIR / f"{name}.json" if args.out is None else Path(args.out)
+    out = default_out(name, args.quick, rig_file) if args.out is None else Path(args.out)
     check_output_file(out, "--out", overwrite=True, inputs=inputs)
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
@@ -184,8 +191,9 @@ def _cmd_tune(args) -> int:
         ext = f"; extended {len(r['extended'])}x" if r["extended"] else ""
         print(f"{c}: {r['chosen']} score {r['score']:.4f} N/m{ext}")
     print(f"wrote {out} ({doc['wall_s']} s)")
-    if params is not None:  # a rig file: how to score it (a tuning in the package is found by its rig)
-        given = "" if args.out is None and not args.quick else f" --tuning {shlex.quote(str(out))}"
+    if params is not None:  # a rig file: how to score it (compare finds the default full run's file)
+        found = not args.quick and (args.out is None or out.resolve() == beside(args.plant).resolve())
+        given = "" if found else f" --tuning {shlex.quote(str(out))}"
         print(f"score it on Table 5: sma-lab compare --rig {shlex.quote(args.plant)}{given} "
               "--json RESULT.json")
     return 0
@@ -390,13 +398,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "about a minute of compiling the first time on a machine)")
     c.add_argument("--quick", action="store_true", help="10 s per level instead of 40 s")
     c.add_argument("--tuning", default=None,
-                   help="a tuning document of this rig written by `sma-lab tune --out` (default: the one "
-                        "stored in the package for this rig, if any)")
+                   help="a tuning document of this rig written by `sma-lab tune` (default: RIG.tuning.json "
+                        "beside the rig file if there is one, else the one stored in the package for this "
+                        "rig, else the default rig's carried over)")
     c.add_argument("--force", action="store_true", help="replace an existing --json file")
     c.set_defaults(func=_cmd_compare)
     tu = sub.add_parser("tune", help="tune every controller by the fair protocol and store the result")
     tu.add_argument("--plant", default="paper", help="paper, rig, or a RIG.json of RigParams fields")
-    tu.add_argument("--out", default=None, help="the JSON (default sma_lab/data/tuning/<plant>.json)")
+    tu.add_argument("--out", default=None,
+                    help="the JSON (default: sma_lab/data/tuning/<plant>.json for the kit's plants, "
+                         "RIG.tuning.json beside a rig file of one's own; --quick: "
+                         "<plant>.quick.tuning.json, never a stored tuning)")
     tu.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: serial)")
     tu.add_argument("--quick", action="store_true", help="a smoke run: 10 s levels, one seed, a narrow grid")
     tu.add_argument("--only", action="append", default=None,

@@ -468,7 +468,8 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     params : sma_lab.plants.rig.RigParams, optional
         The rig (default the default rig for 'rig'; ignored for 'paper').
     out : str or pathlib.Path, optional
-        The JSON file (default sma_lab/data/tuning/<plant>.json).
+        The JSON file (default ``default_out(plant, quick)``: the package's stored tuning for a
+        full run, a file in the current folder for a quick one).
     workers : int, optional
         LocalCluster workers (None or 1: serial, in this process).
     quick : bool
@@ -513,7 +514,7 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
         run_kwargs = {"client": client, "log": lambda s: None}
     else:
         run_kwargs = {"serial": True, "log": lambda s: None}
-    out = TUNING_DIR / f"{plant}.json" if out is None else Path(out)
+    out = default_out(plant, quick) if out is None else Path(out)
     results = {}
     if keep_others and out.is_file():
         import json
@@ -567,6 +568,56 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     doc["controllers"] = {c: results[c] for c in CONTROLLERS if c in results}
     store(doc, out)
     return doc
+
+
+KIT_RIGS = TUNING_DIR.parent / "rigs"  # the kit's own rig files; their tunings are stored in TUNING_DIR
+
+
+def default_out(plant: str, quick: bool = False, rig_file=None) -> Path:
+    """Where `sma-lab tune` writes its document when no --out is given.
+
+    A full run on the kit's plants (paper, rig, a rig file of sma_lab/data/rigs) regenerates the
+    package's stored tuning, sma_lab/data/tuning/<plant>.json. A rig file of one's own gets its
+    tuning beside it, ``<stem>.tuning.json`` (where `sma-lab compare --rig` finds it), so that no
+    tuning of the package is replaced by one of another rig. A quick run (a smoke run) never
+    replaces a stored tuning: ``<plant>.quick.tuning.json``, beside a rig file of one's own, else
+    in the current folder.
+
+    Parameters
+    ----------
+    plant : str
+        'paper', 'rig' or a rig file's stem.
+    quick : bool
+        A --quick run.
+    rig_file : str or pathlib.Path, optional
+        The rig file the plant was read from.
+
+    Returns
+    -------
+    pathlib.Path
+        The file.
+    """
+    own = rig_file is not None and Path(rig_file).resolve().parent != KIT_RIGS.resolve()
+    if quick:
+        return (Path(rig_file).parent if own else Path(".")) / f"{plant}.quick.tuning.json"
+    return beside(rig_file) if own else TUNING_DIR / f"{plant}.json"
+
+
+def beside(rig_file) -> Path:
+    """The tuning document of a rig file of one's own: ``<stem>.tuning.json`` in its folder.
+
+    Parameters
+    ----------
+    rig_file : str or pathlib.Path
+        The rig file (RigParams fields as JSON).
+
+    Returns
+    -------
+    pathlib.Path
+        The file (it may not exist).
+    """
+    rig_file = Path(rig_file)
+    return rig_file.with_name(f"{rig_file.stem}.tuning.json")
 
 
 def carried_over(doc: dict, setup) -> dict:
@@ -707,7 +758,8 @@ def load_stored(name: str):
 
 
 def stored_for(setup):
-    """The stored tuning made for a set-up's plant (paper mode, or the rig with equal RigParams), or None.
+    """The stored tuning made for a set-up's plant (paper mode, or the rig with equal RigParams; not a
+    --quick one), or None.
 
     Parameters
     ----------
@@ -720,7 +772,8 @@ def stored_for(setup):
         The tuning document (load_stored).
     """
     if setup.mode == "paper":
-        return load_stored("paper")
+        doc = load_stored("paper")
+        return None if doc is None or doc.get("quick") else doc
     params = getattr(setup.plant_factory(), "params", None)
     return None if params is None else stored_for_rig(params)
 

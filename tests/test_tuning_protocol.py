@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -343,13 +344,63 @@ def test_compare_takes_a_tuning_file_and_says_when_there_is_none(tmp_path, monke
     assert main(["compare", "--rig", str(own), "--json", str(tmp_path / "c.json")]) == 0
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "the default rig's tuning carried over" in err
-    assert f"sma-lab tune --plant {own} --out TUNING.json" in err and "--tuning TUNING.json" in err
+    assert f"sma-lab tune --plant {own} --workers 2" in err
+    assert f"it writes {tmp_path / 'own.tuning.json'}, which compare then uses" in err
     # a tuning of another rig is refused by name before any run, and nothing is written
     n = len(seen)
     d = tmp_path / "d.json"
     assert main(["compare", "--rig", str(own), "--tuning", str(mine), "--json", str(d)]) == 2
     assert "mine.json: made for another rig" in capsys.readouterr().err
     assert len(seen) == n and not d.exists()
+    # what `sma-lab tune --plant own.json` writes beside the rig is found without --tuning ...
+    made = dict(stored, rig_params=tp._params_dict(_load(own)))
+    (tmp_path / "own.tuning.json").write_text(json.dumps(made), encoding="utf-8")
+    assert main(["compare", "--rig", str(own), "--json", str(tmp_path / "e.json")]) == 0
+    assert seen[-1][1]["path"] == str(tmp_path / "own.tuning.json") and "note:" not in capsys.readouterr().err
+    # ... and refused by name once the rig file no longer matches it (an edited rig), before any run
+    own.write_text(json.dumps({"m_load": 0.35}), encoding="utf-8")
+    assert main(["compare", "--rig", str(own), "--json", str(tmp_path / "f.json")]) == 2
+    assert "own.tuning.json: made for another rig (m_load 0.3 there, 0.35 here)" in capsys.readouterr().err
+    assert len(seen) == n + 1 and not (tmp_path / "f.json").exists()
+
+
+def _load(path):
+    from sma_lab.plants.rig import load_rig_params
+
+    return load_rig_params(str(path))
+
+
+def test_tune_writes_where_no_stored_tuning_is_replaced_by_another_rigs_or_a_smoke_run(tmp_path):
+    rigs, stored = tp.TUNING_DIR.parent / "rigs", tp.TUNING_DIR
+    assert tp.default_out("paper") == stored / "paper.json"  # the regenerate path of the kit's plants
+    assert tp.default_out("thick_wire", rig_file=rigs / "thick_wire.json") == stored / "thick_wire.json"
+    mine = tmp_path / "thick_wire.json"  # one's own rig, even under a kit rig's name
+    assert tp.default_out("thick_wire", rig_file=mine) == tmp_path / "thick_wire.tuning.json"
+    assert tp.beside(mine) == tmp_path / "thick_wire.tuning.json"
+    assert tp.default_out("paper", quick=True) == Path("paper.quick.tuning.json")
+    assert tp.default_out("rig", quick=True) == Path("rig.quick.tuning.json")
+    assert tp.default_out("slow_sensor", True, rigs / "slow_sensor.json") == \
+        Path("slow_sensor.quick.tuning.json")
+    assert tp.default_out("thick_wire", True, mine) == tmp_path / "thick_wire.quick.tuning.json"
+
+
+def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, capsys):
+    from sma_lab.cli import main
+
+    stored = (tp.TUNING_DIR / "paper.json").read_bytes()
+    monkeypatch.chdir(tmp_path)
+    assert main(["tune", "--quick", "--only", "PID"]) == 0
+    assert (tp.TUNING_DIR / "paper.json").read_bytes() == stored
+    doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
+    assert doc["quick"] and list(doc["controllers"]) == ["PID"]
+    assert "wrote paper.quick.tuning.json" in capsys.readouterr().out
+
+
+def test_a_stored_quick_document_is_not_taken_for_a_tuning(monkeypatch):
+    doc = json.loads((tp.TUNING_DIR / "paper.json").read_text(encoding="utf-8"))
+    assert tp.stored_for(pl.paper_setup())["controllers"] == doc["controllers"]
+    monkeypatch.setattr(tp, "load_stored", lambda name: {**doc, "quick": True})
+    assert tp.stored_for(pl.paper_setup()) is None
 
 
 def test_compare_summary_runs_the_controllers_of_a_tuning_document(tmp_path):
