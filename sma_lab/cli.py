@@ -65,7 +65,7 @@ def _cmd_reproduce(args) -> int:
 def _cmd_student(args) -> int:
     from .course import make_assignment
 
-    written = make_assignment(args.src, args.out, log=print)
+    written = make_assignment(args.src, args.out, log=print, force=args.force)
     nbs = sum(1 for w in written if w.suffix == ".ipynb")
     zips = sum(1 for w in written if w.suffix == ".zip")
     print(f"wrote {nbs} student notebooks into {args.out}"
@@ -365,6 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
     st = sub.add_parser("student", help="student notebooks (solutions stubbed) and otter-grader autograders")
     st.add_argument("--src", default="notebooks", help="instructor notebooks (default: notebooks)")
     st.add_argument("--out", default="student", help="output folder (default: student)")
+    st.add_argument("--force", action="store_true",
+                    help="replace student copies that were edited since written (a student's work)")
     st.set_defaults(func=_cmd_student)
 
     an = sub.add_parser("answers", help="record the exercises' answers (hashed) from the notebooks")

@@ -91,19 +91,76 @@ def student_copy(nb):
         stub = lambda m, n=ex.number: (f"{m.group(1)}{STUB_MARK}\n"
                                        f'{m.group(1)}raise NotImplementedError("Exercise {n}")\n')
         cell["source"] = _BLOCK.sub(stub, _src(cell))
-    nb.setdefault("metadata", {})[STUDENT_MARK] = True
+    nb.setdefault("metadata", {})[STUDENT_MARK] = {"cells": cells_digest(nb)}
     return nb
+
+
+def cells_digest(nb) -> str:
+    """A digest of a notebook's cells (their types and sources; not outputs or metadata).
+
+    A student copy records its own (in metadata[STUDENT_MARK]), so that running it leaves the
+    digest as it was and editing a cell changes it: make_student then knows a copy that holds
+    a student's work.
+
+    Parameters
+    ----------
+    nb : dict or nbformat.NotebookNode
+        The notebook.
+
+    Returns
+    -------
+    str
+        The SHA-256 hex digest.
+    """
+    import hashlib
+    import json
+
+    cells = [[c.get("cell_type", ""), _src(c)] for c in nb.get("cells", [])]
+    return hashlib.sha256(json.dumps(cells).encode("utf-8")).hexdigest()
+
+
+def edited_copy(nb) -> bool:
+    """Whether a student copy's cells were edited since make_student wrote it.
+
+    Parameters
+    ----------
+    nb : dict or nbformat.NotebookNode
+        A student copy (metadata[STUDENT_MARK]); a copy of an earlier version of the kit marked
+        True carries no digest and counts as unedited.
+
+    Returns
+    -------
+    bool
+        True when a cell's type or source differs from what was written.
+    """
+    mark = nb.get("metadata", {}).get(STUDENT_MARK)
+    return isinstance(mark, dict) and mark.get("cells") != cells_digest(nb)
 
 
 def has_solution_code(nb) -> bool:
     return any(BEGIN in _src(c) or END in _src(c) for c in nb["cells"])
 
 
-def make_student(src_dir, out_dir) -> list[Path]:
+def make_student(src_dir, out_dir, force: bool = False) -> list[Path]:
     """Write student copies of every notebook of src_dir into out_dir.
 
     A file already in out_dir is replaced only if it is itself a student copy made here (marked
-    in its metadata); anything else there is left alone and reported as an error.
+    in its metadata) and holds no edits (edited_copy: its outputs may differ, not its cells);
+    anything else there is left alone and reported as an error, before any file is written.
+
+    Parameters
+    ----------
+    src_dir : str or pathlib.Path
+        The instructor notebooks.
+    out_dir : str or pathlib.Path
+        The student set's folder.
+    force : bool
+        Replace edited student copies too (never a file that is not a student copy).
+
+    Returns
+    -------
+    list of pathlib.Path
+        Every file written.
     """
     import nbformat
 
@@ -111,14 +168,22 @@ def make_student(src_dir, out_dir) -> list[Path]:
     nbs = sorted(src_dir.glob("*.ipynb"))
     if not nbs:
         raise ValueError(f"no notebooks in {src_dir}")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
+    edited = []
     for path in nbs:
         target = out_dir / path.name
         if target.exists():
             old = nbformat.read(target, as_version=4)
             if not old.get("metadata", {}).get(STUDENT_MARK):
                 raise FileExistsError(f"{target} exists and is not a student copy; move it away first")
+            if edited_copy(old):
+                edited.append(target)
+    if edited and not force:
+        raise FileExistsError(f"{', '.join(map(str, edited))}: edited since written (a student's work?); "
+                              "move it away, or pass --force to replace it")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for path in nbs:
+        target = out_dir / path.name
         nb = student_copy(nbformat.read(path, as_version=4))
         atomic_write_text(target, nbformat.writes(nbformat.from_dict(nb)) + "\n", overwrite=True)
         written.append(target)
@@ -417,7 +482,7 @@ def _calls(code: str) -> set[str]:
     return out
 
 
-def make_assignment(src_dir, out_dir, log=None) -> list[Path]:
+def make_assignment(src_dir, out_dir, log=None, force: bool = False) -> list[Path]:
     """Student copies (:func:`make_student`) plus, when otter-grader is installed, one
     otter-grader autograder zip per notebook in ``out_dir/autograder``.
 
@@ -429,13 +494,15 @@ def make_assignment(src_dir, out_dir, log=None) -> list[Path]:
         The student set's folder (``student``).
     log : callable, optional
         Told when otter-grader is missing.
+    force : bool
+        Replace edited student copies too (make_student).
 
     Returns
     -------
     list of pathlib.Path
         Every file written.
     """
-    written = make_student(src_dir, out_dir)
+    written = make_student(src_dir, out_dir, force=force)
     try:
         import otter  # noqa: F401
     except ImportError:

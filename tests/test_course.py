@@ -11,6 +11,8 @@ from nbclient import NotebookClient
 from sma_lab.course import (
     STUDENT_MARK,
     build_site,
+    cells_digest,
+    edited_copy,
     exercise_section,
     exercises,
     has_solution_code,
@@ -54,7 +56,7 @@ def test_student_copy_replaces_the_solution_and_keeps_the_rest():
     assert "return x * x" not in src and 'raise NotImplementedError("Exercise 1")' in src
     assert src.startswith('def sq(x):\n    # YOUR CODE HERE\n    raise NotImplementedError("Exercise 1")')
     assert not has_solution_code(st) and has_solution_code(nb)
-    assert st.metadata[STUDENT_MARK] is True
+    assert st.metadata[STUDENT_MARK] == {"cells": cells_digest(st)} and not edited_copy(st)
     assert [e.check_cell for e in exercises(nb)] == [5]
 
 
@@ -82,6 +84,36 @@ def test_make_student_never_replaces_a_file_it_did_not_write(tmp_path):
     nbformat.write(_toy(), out / "toy.ipynb")  # an instructor's file lands there
     with pytest.raises(FileExistsError, match="not a student copy"):
         make_student(src, out)
+    with pytest.raises(FileExistsError, match="not a student copy"):
+        make_student(src, out, force=True)
+
+
+def test_make_student_keeps_a_students_work_unless_forced(tmp_path, capsys):
+    from sma_lab.cli import main
+
+    src = tmp_path / "src"
+    src.mkdir()
+    nbformat.write(_toy(), src / "toy.ipynb")
+    nbformat.write(_toy(), src / "toy2.ipynb")
+    out = tmp_path / "student"
+    make_student(src, out)
+    ran = nbformat.read(out / "toy.ipynb", as_version=4)  # run: outputs differ, cells do not
+    ran.cells[4].outputs = [nbformat.v4.new_output("stream", text="hi\n")]
+    nbformat.write(ran, out / "toy.ipynb")
+    make_student(src, out)
+    work = nbformat.read(out / "toy.ipynb", as_version=4)
+    stub = 'raise NotImplementedError("Exercise 1")'
+    work.cells[4].source = work.cells[4].source.replace(stub, "return x * x")
+    nbformat.write(work, out / "toy.ipynb")
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    assert main(["student", "--src", str(src), "--out", str(out)]) == 2
+    assert "toy.ipynb: edited since written" in capsys.readouterr().err
+    assert {f.name: f.read_bytes() for f in out.iterdir()} == before  # nothing written, toy2 neither
+    legacy = nbformat.read(out / "toy2.ipynb", as_version=4)  # an earlier version's mark: no digest
+    legacy.metadata[STUDENT_MARK] = True
+    assert not edited_copy(legacy)
+    assert main(["student", "--src", str(src), "--out", str(out), "--force"]) == 0
+    assert "return x * x" not in nbformat.read(out / "toy.ipynb", as_version=4).cells[4].source
 
 
 def test_site_pages_have_their_figures_and_a_toc(tmp_path):
