@@ -131,7 +131,11 @@ def _cmd_compare(args) -> int:
     if args.tuning is not None:
         tuning = load_tuning_file(args.tuning, params)
     elif own is not None and own.is_file():
-        tuning = load_tuning_file(own, params)
+        try:
+            tuning = load_tuning_file(own, params)
+        except ValueError as e:  # found, not given: say where it came from and what to do
+            raise ValueError(f"{e}; it sits beside {args.rig}, where `sma-lab tune --plant {args.rig}` "
+                             "writes: tune the rig again, or move it away") from None
     else:
         tuning = "stored"
         if stored_for_rig(params) is None:

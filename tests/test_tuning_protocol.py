@@ -360,7 +360,9 @@ def test_compare_takes_a_tuning_file_and_says_when_there_is_none(tmp_path, monke
     # ... and refused by name once the rig file no longer matches it (an edited rig), before any run
     own.write_text(json.dumps({"m_load": 0.35}), encoding="utf-8")
     assert main(["compare", "--rig", str(own), "--json", str(tmp_path / "f.json")]) == 2
-    assert "own.tuning.json: made for another rig (m_load 0.3 there, 0.35 here)" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "own.tuning.json: made for another rig (m_load 0.3 there, 0.35 here); it sits beside" in err
+    assert f"`sma-lab tune --plant {own}` writes: tune the rig again, or move it away" in err
     assert len(seen) == n + 1 and not (tmp_path / "f.json").exists()
 
 
