@@ -116,7 +116,7 @@ def cells_digest(nb) -> str:
     import json
 
     cells = [[c.get("cell_type", ""), _src(c)] for c in nb.get("cells", [])]
-    return hashlib.sha256(json.dumps(cells).encode("utf-8")).hexdigest()
+    return hashlib.sha256(json.dumps(cells, allow_nan=False).encode("utf-8")).hexdigest()
 
 
 def edited_copy(nb) -> bool:
