@@ -166,6 +166,7 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_tune(args) -> int:
+    import math
     import shlex
     from pathlib import Path
 
@@ -189,8 +190,12 @@ def _cmd_tune(args) -> int:
         if c not in CONTROLLERS:
             raise ValueError(f"--only {c}: not one of {', '.join(CONTROLLERS)}")
     regenerate = f"sma-lab tune --plant {shlex.quote(args.plant)}" + (" --quick" if args.quick else "")
+    if args.tv_cost is not None and not (math.isfinite(args.tv_cost) and args.tv_cost >= 0):
+        raise ValueError(f"--tv-cost must be a finite number >= 0, got {args.tv_cost}")
+    if args.tv_cost is not None:
+        regenerate += f" --tv-cost {args.tv_cost:g}"
     doc = tune(name, params, out=out, workers=args.workers, quick=args.quick, controllers=only,
-               command=command, regenerate=regenerate, cache=args.cache)
+               command=command, regenerate=regenerate, cache=args.cache, tv_cost=args.tv_cost)
     for c, r in doc["controllers"].items():
         ext = f"; extended {len(r['extended'])}x" if r["extended"] else ""
         print(f"{c}: {r['chosen']} score {r['score']:.4f} N/m{ext}")
@@ -354,6 +359,8 @@ def _cmd_sweep(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .tuning_protocol import TV_COST
+
     p = argparse.ArgumentParser(prog="sma-lab", description=" ".join(__doc__.split("\n\n")[0].split()))
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -419,6 +426,9 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--quick", action="store_true", help="a smoke run: 10 s levels, one seed, a narrow grid")
     tu.add_argument("--only", action="append", default=None,
                     help="tune only this controller (repeatable); the others of an existing --out are kept")
+    tu.add_argument("--tv-cost", type=float, default=None,
+                    help="the objective's price of input variation [N/m per input range of mean step "
+                         f"total variation] (default: the protocol's TV_COST, {TV_COST:g})")
     tu.add_argument("--cache", default=None,
                     help="folder keeping every tuning run's points (a rerun of the same code computes "
                          "only the missing ones)")

@@ -458,7 +458,7 @@ def confirm(controller: str, tried: list, fixed: dict, seeds, score, run_kwargs:
 
 def tune(plant: str = "paper", params=None, out=None, workers: int | None = None, quick: bool = False,
          controllers=CONTROLLERS, keep_others: bool = True, command: str | None = None,
-         regenerate: str | None = None, cache=None, log=print) -> dict:
+         regenerate: str | None = None, cache=None, tv_cost: float | None = None, log=print) -> dict:
     """Tune every controller on one plant by the protocol and store the result.
 
     Parameters
@@ -485,6 +485,9 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
         The command that regenerates the whole file (default ``sma-lab tune --plant <plant>``).
     cache : str or pathlib.Path, optional
         Keep every sweep's points there (search): an interrupted tuning resumes.
+    tv_cost : float, optional
+        The objective's price of input variation [N/m per input range of mean step total
+        variation] (default TV_COST, the protocol's; recorded under "objective").
     log : callable
         Progress lines.
 
@@ -507,7 +510,8 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     seeds = TUNING_SEEDS[:1] if quick else TUNING_SEEDS
     fixed = {**fixed_plant, "staircase": "tuning", "step_s": step_s}
     sp = spaces(setup, quick)
-    score = sweep.tv_score(TV_COST, setup.limits.u_max)
+    tv_cost = TV_COST if tv_cost is None else tv_cost
+    score = sweep.tv_score(tv_cost, setup.limits.u_max)  # checks tv_cost (finite, >= 0)
     client = None
     if workers is not None and workers > 1:
         client = sweep.start_cluster(workers)
@@ -521,7 +525,8 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
 
         old = json.loads(out.read_text(encoding="utf-8"))
         if old.get("rig_params") == (None if params is None else _params_dict(params)) and \
-                bool(old.get("quick")) == bool(quick):
+                bool(old.get("quick")) == bool(quick) and \
+                old.get("objective", {}).get("tv_cost", TV_COST) == tv_cost:
             results = {c: r for c, r in old.get("controllers", {}).items() if c not in controllers}
     try:
         for c in controllers:
@@ -560,7 +565,7 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
                          "levels": list(tuning_scenario(setup, step_s).levels), "step_s": step_s,
                          "Ts": setup.preset.thermal.Ts},
            "seeds": list(seeds),
-           "objective": {"score": "mean step rmse + tv_cost * mean step input_tv / u_max", "tv_cost": TV_COST,
+           "objective": {"score": "mean step rmse + tv_cost * mean step input_tv / u_max", "tv_cost": tv_cost,
                          "u_max": setup.limits.u_max, "units": "N/m"},
            "pi_start": {"rule": "ZN_RULES['pi']", **{k: float(v) for k, v in sp["_pi_start"].items()}},
            "controllers": results, "wall_s": round(time.perf_counter() - t0, 1),

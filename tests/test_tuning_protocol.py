@@ -396,6 +396,15 @@ def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, 
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
     assert doc["quick"] and list(doc["controllers"]) == ["PID"]
     assert "wrote paper.quick.tuning.json" in capsys.readouterr().out
+    assert doc["objective"]["tv_cost"] == tp.TV_COST
+    # another price of input variation: recorded, in the command too, and checked where it enters
+    assert main(["tune", "--quick", "--only", "PID", "--tv-cost", "nan", "--out", "bad.json"]) == 2
+    assert "--tv-cost must be a finite number >= 0, got nan" in capsys.readouterr().err
+    assert not (tmp_path / "bad.json").exists()
+    assert main(["tune", "--quick", "--only", "Feedforward", "--tv-cost", "0.3"]) == 0
+    doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
+    assert doc["objective"]["tv_cost"] == 0.3 and doc["command"].endswith("--quick --tv-cost 0.3")
+    assert list(doc["controllers"]) == ["Feedforward"]  # the PID of another objective is not kept
 
 
 def test_a_stored_quick_document_is_not_taken_for_a_tuning(monkeypatch):
