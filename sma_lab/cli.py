@@ -109,6 +109,15 @@ def _cmd_bench(args) -> int:
     return run.main(argv + (["--quick"] if args.quick else []))
 
 
+def _file_state(path):
+    """(inode, size, mtime) of a file, or None: whether a command replaced it."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_size, st.st_mtime_ns
+
+
 def _load_rig(path):
     from .plants.rig import load_rig_params
 
@@ -182,6 +191,16 @@ def _cmd_tune(args) -> int:
             raise ValueError(f"--plant {args.plant}: a rig file may not be named {name}.json")
     out = default_out(name, args.quick, rig_file) if args.out is None else Path(args.out)
     check_output_file(out, "--out", overwrite=True, inputs=inputs)
+    before = _file_state(out)
+
+    def interrupted() -> str:  # the document is written once, at the end; the cache's runs as they come
+        if _file_state(out) != before:
+            return f"{out} was written"
+        kept = (f"; the runs so far are kept in {args.cache} (the same command computes only the missing "
+                "ones)") if args.cache else ""
+        return f"{out} is as it was{kept}"
+
+    args.on_interrupt = interrupted
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     command = "sma-lab tune " + " ".join(shlex.quote(a) for a in args.argv)
@@ -567,7 +586,10 @@ def main(argv=None) -> int:
         return 2
     except (KeyboardInterrupt, Terminated) as e:
         # a signal during the final write is delivered once that write is complete
-        done = "nothing was written" if writes_completed() == writes else "its results were written"
+        if getattr(args, "on_interrupt", None) is not None:  # the command says what it kept
+            done = args.on_interrupt()
+        else:
+            done = "nothing was written" if writes_completed() == writes else "its results were written"
         how, status = (("interrupted", 130) if isinstance(e, KeyboardInterrupt)
                        else ("terminated", 128 + signal.SIGTERM))
         print(f"\n{say}: {how}; {done}", file=sys.stderr)

@@ -455,3 +455,30 @@ def test_sigterm_during_an_atomic_write_leaves_a_whole_file_and_no_temp_file(tmp
     assert proc.returncode == -signal.SIGTERM  # the signal's own action, once the file is whole
     assert [p.name for p in tmp_path.iterdir()] == ["a.txt"]
     assert target.read_text() == "new " * 1000
+
+
+def test_an_interrupted_tune_says_its_document_is_as_it_was_and_what_the_cache_keeps(monkeypatch, tmp_path,
+                                                                                      capsys):
+    from sma_lab import cli, io, tuning_protocol
+
+    out, cache = tmp_path / "t.json", tmp_path / "cache"
+    out.write_text("old", encoding="utf-8")
+
+    def tune(*a, cache=None, **kw):  # a run whose sweep kept some points, interrupted before the end
+        io.atomic_write_text(Path(cache) / "points.csv", "x\n", overwrite=True)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tuning_protocol, "tune", tune)
+    assert cli.main(["tune", "--quick", "--out", str(out), "--cache", str(cache)]) == 130
+    err = capsys.readouterr().err.strip()
+    assert err == (f"sma-lab tune: interrupted; {out} is as it was; the runs so far are kept in {cache} "
+                   "(the same command computes only the missing ones)")
+    assert out.read_text(encoding="utf-8") == "old"
+
+    def tune_written(*a, out=None, **kw):  # interrupted after its document was put in place
+        io.atomic_write_text(out, "new", overwrite=True)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tuning_protocol, "tune", tune_written)
+    assert cli.main(["tune", "--quick", "--out", str(out)]) == 130
+    assert capsys.readouterr().err.strip() == f"sma-lab tune: interrupted; {out} was written"
