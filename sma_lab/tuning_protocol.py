@@ -741,6 +741,9 @@ def store(doc: dict, path) -> Path:
 def load_stored(name: str):
     """A stored tuning of the package (sma_lab/data/tuning/<name>.json), or None.
 
+    A --quick document (a smoke run of the protocol) is not a tuning: None for it too, so no
+    caller (stored_for, stored_for_rig, the default rig's tuning carried over) runs one.
+
     Parameters
     ----------
     name : str
@@ -758,6 +761,8 @@ def load_stored(name: str):
     if not f.is_file():
         return None
     doc = json.loads(f.read_text(encoding="utf-8"))
+    if doc.get("quick"):
+        return None
     doc["path"] = f"sma_lab/data/tuning/{name}.json"
     return doc
 
@@ -777,8 +782,7 @@ def stored_for(setup):
         The tuning document (load_stored).
     """
     if setup.mode == "paper":
-        doc = load_stored("paper")
-        return None if doc is None or doc.get("quick") else doc
+        return load_stored("paper")
     params = getattr(setup.plant_factory(), "params", None)
     return None if params is None else stored_for_rig(params)
 
@@ -805,6 +809,6 @@ def stored_for_rig(params):
     for f in sorted(folder.iterdir(), key=lambda f: f.name):
         if f.name.endswith(".json") and f.name != "paper.json":
             doc = load_stored(f.name[:-5])
-            if doc and doc.get("rig_params") == want and not doc.get("quick"):
+            if doc and doc.get("rig_params") == want:
                 return doc
     return None

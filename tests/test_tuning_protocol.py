@@ -407,11 +407,25 @@ def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, 
     assert list(doc["controllers"]) == ["Feedforward"]  # the PID of another objective is not kept
 
 
-def test_a_stored_quick_document_is_not_taken_for_a_tuning(monkeypatch):
+def test_a_stored_quick_document_is_not_taken_for_a_tuning(monkeypatch, tmp_path):
+    import importlib.resources
+
+    from sma_lab.plants.rig import DEFAULT_RIG
+
+    setup, rig = pl.paper_setup(), pl.rig_setup()
     doc = json.loads((tp.TUNING_DIR / "paper.json").read_text(encoding="utf-8"))
-    assert tp.stored_for(pl.paper_setup())["controllers"] == doc["controllers"]
-    monkeypatch.setattr(tp, "load_stored", lambda name: {**doc, "quick": True})
-    assert tp.stored_for(pl.paper_setup()) is None
+    assert tp.stored_for(setup)["controllers"] == doc["controllers"]
+    assert pl._with_default_rig(None, rig)[0]["carried_over_from"] == "sma_lab/data/tuning/rig.json"
+    # a package whose stored documents are quick ones: none of them is taken, by any caller
+    (tmp_path / "data" / "tuning").mkdir(parents=True)
+    for name in ("paper", "rig"):
+        full = json.loads((tp.TUNING_DIR / f"{name}.json").read_text(encoding="utf-8"))
+        (tmp_path / "data" / "tuning" / f"{name}.json").write_text(json.dumps({**full, "quick": True}),
+                                                                  encoding="utf-8")
+    monkeypatch.setattr(importlib.resources, "files", lambda package: tmp_path)
+    assert tp.load_stored("paper") is None and tp.load_stored("rig") is None
+    assert tp.stored_for(setup) is None and tp.stored_for_rig(DEFAULT_RIG) is None
+    assert pl._with_default_rig(None, rig) == (None, "")
 
 
 def test_compare_summary_runs_the_controllers_of_a_tuning_document(tmp_path):
