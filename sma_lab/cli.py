@@ -175,10 +175,10 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_tune(args) -> int:
-    import math
     import shlex
     from pathlib import Path
 
+    from ._checks import check_number
     from .io import check_output_file
     from .tuning_protocol import CONTROLLERS, beside, default_out, tune
 
@@ -209,9 +209,8 @@ def _cmd_tune(args) -> int:
         if c not in CONTROLLERS:
             raise ValueError(f"--only {c}: not one of {', '.join(CONTROLLERS)}")
     regenerate = f"sma-lab tune --plant {shlex.quote(args.plant)}" + (" --quick" if args.quick else "")
-    if args.tv_cost is not None and not (math.isfinite(args.tv_cost) and args.tv_cost >= 0):
-        raise ValueError(f"--tv-cost must be a finite number >= 0, got {args.tv_cost}")
     if args.tv_cost is not None:
+        check_number("--tv-cost", args.tv_cost, nonneg=True)
         regenerate += f" --tv-cost {args.tv_cost:g}"
     doc = tune(name, params, out=out, workers=args.workers, quick=args.quick, controllers=only,
                command=command, regenerate=regenerate, cache=args.cache, tv_cost=args.tv_cost)

@@ -399,7 +399,9 @@ def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, 
     assert doc["objective"]["tv_cost"] == tp.TV_COST
     # another price of input variation: recorded, in the command too, and checked where it enters
     assert main(["tune", "--quick", "--only", "PID", "--tv-cost", "nan", "--out", "bad.json"]) == 2
-    assert "--tv-cost must be a finite number >= 0, got nan" in capsys.readouterr().err
+    assert capsys.readouterr().err.strip() == "sma-lab tune: error: --tv-cost must be finite, got nan"
+    assert main(["tune", "--quick", "--only", "PID", "--tv-cost", "-0.1", "--out", "bad.json"]) == 2
+    assert capsys.readouterr().err.strip() == "sma-lab tune: error: --tv-cost must be >= 0, got -0.1"
     assert not (tmp_path / "bad.json").exists()
     assert main(["tune", "--quick", "--only", "Feedforward", "--tv-cost", "0.3"]) == 0
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
