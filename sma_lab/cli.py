@@ -212,8 +212,12 @@ def _cmd_tune(args) -> int:
     if args.tv_cost is not None:
         check_number("--tv-cost", args.tv_cost, nonneg=True)
         regenerate += f" --tv-cost {args.tv_cost:g}"
+    if args.lc_cost is not None:
+        check_number("--lc-cost", args.lc_cost, nonneg=True)
+        regenerate += f" --lc-cost {args.lc_cost:g}"
     doc = tune(name, params, out=out, workers=args.workers, quick=args.quick, controllers=only,
-               command=command, regenerate=regenerate, cache=args.cache, tv_cost=args.tv_cost)
+               command=command, regenerate=regenerate, cache=args.cache, tv_cost=args.tv_cost,
+               lc_cost=args.lc_cost)
     for c, r in doc["controllers"].items():
         ext = f"; extended {len(r['extended'])}x" if r["extended"] else ""
         print(f"{c}: {r['chosen']} score {r['score']:.4f} N/m{ext}")
@@ -377,7 +381,7 @@ def _cmd_sweep(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .tuning_protocol import TV_COST
+    from .tuning_protocol import LC_COST, TV_COST
 
     p = argparse.ArgumentParser(prog="sma-lab", description=" ".join(__doc__.split("\n\n")[0].split()))
     sub = p.add_subparsers(dest="command", required=True)
@@ -447,6 +451,9 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--tv-cost", type=float, default=None,
                     help="the objective's price of input variation [N/m per input range of mean step "
                          f"total variation] (default: the protocol's TV_COST, {TV_COST:g})")
+    tu.add_argument("--lc-cost", type=float, default=None,
+                    help="the objective's price of limit cycles [N/m per N/m of mean step limit-cycle "
+                         f"amplitude] (default: the protocol's LC_COST, {LC_COST:g})")
     tu.add_argument("--cache", default=None,
                     help="folder keeping every tuning run's points (a rerun of the same code computes "
                          "only the missing ones)")

@@ -12,9 +12,17 @@ What `sma-lab tune` runs and what sma_lab.pipeline and `sma-lab reproduce` read 
   scored seeds 0, 1, ...): with two, neighbouring points of a grid differed by a few tenths of a
   N/m that no trend explained (docs/control_scores.md).
 - **Objective**, the same for every controller (sma_lab.sweep.tv_score): mean step RMSE [N/m]
-  + ``TV_COST`` x mean step input total variation / u_max. TV_COST = 0.01 N/m per input range:
-  the rig's chattering EKF-MPC of issue 11 (total variation 111 A^2 per step) pays 1.1 N/m, a
-  PI's 22 A^2 pays 0.22 N/m; smooth inputs win where the RMSE is within a few tenths.
+  + ``TV_COST`` x mean step input total variation / u_max (+ ``LC_COST`` x mean step limit-cycle
+  amplitude [N/m], sma_lab.metrics.limit_cycle_pp; 0 in the protocol). TV_COST = 0.01 N/m per
+  input range: the rig's chattering EKF-MPC of issue 11 (total variation 111 A^2 per step) pays
+  1.1 N/m, a PI's 22 A^2 pays 0.22 N/m; smooth inputs win where the RMSE is within a few tenths.
+  Both prices are options of `sma-lab tune` (--tv-cost, --lc-cost). TV_COST 0.3 with LC_COST 1
+  (a hunt costs its own amplitude) was run on the three rigs: the input variation came within
+  1.5x the PI's on every level of every rig, but the chosen EKF-MPCs hunted on Table 5 (the
+  default rig, the thick wire, the slow sensor: 3, 1 and 10 of 50 seed-levels, on 90 -> 110, on
+  150 -> 120 and on the first, 10 N/m step) and on their tuning staircase hardly at all (0.05-0.15
+  N/m mean): a hunt is an event of one seed-level in ten or twenty, mostly on or just after a
+  10 N/m step, which the tuning staircase has not (docs/control_scores.md, "Pricing the limit cycle").
 - **Search spaces** (``SPACES``, the one place they are defined): each knob an ``Axis``, a
   geometric grid around a start (the PI's start is the Ziegler-Nichols PI rule, ZN_RULES["pi"],
   on the plant's relay experiment). Coarse grid (the product of the axes), then, while the best
@@ -50,6 +58,7 @@ TUNING_SEEDS = (101, 102, 103, 104)  # sweep seeds of the tuning runs (Table 5 i
 # structures' scores differ by less than their intervals (docs/control_scores.md).
 CONFIRM_SEEDS = (105, 106, 107, 108)
 TV_COST = 0.01  # [N/m] per input range u_max of mean step input total variation
+LC_COST = 0.0  # [N/m] per N/m of mean step limit-cycle amplitude (peak-to-peak)
 MAX_EXTEND = 3  # rounds of edge extension per controller
 CONTROLLERS = ("PID", "Feedforward", "EKF-MPC")
 TUNING_DIR = Path(__file__).parent / "data" / "tuning"
@@ -334,7 +343,8 @@ def search(controller: str, axes: dict, fixed: dict, seeds, score, run_kwargs: d
     Returns
     -------
     dict
-        {"chosen": {knob: value}, "score", "rmse", "input_tv", "points": every point tried,
+        {"chosen": {knob: value}, "score", "rmse", "input_tv", "limit_cycle_pp" (the chosen point's
+        means over the seeds [N/m, A^2, N/m]), "points": every point tried,
         "extended": [{"knob", "direction", "values"}], "on_edge": knobs still on an edge,
         "axes": the coarse grids}.
     """
@@ -364,7 +374,8 @@ def search(controller: str, axes: dict, fixed: dict, seeds, score, run_kwargs: d
             err = "" if pts is None or "error" not in pts else str(pts["error"].iloc[0])
             log(f"  {controller}: every run of {len(tab)} point(s) failed ({err[:200]}); they are left out")
         for row in tab.to_dict("records"):
-            cols = ("score_mean", "score_ci_low", "score_ci_high", "rmse_mean", "input_tv_mean")
+            cols = ("score_mean", "score_ci_low", "score_ci_high", "rmse_mean", "input_tv_mean",
+                    "limit_cycle_pp_mean")
             done[_key(row, names)] = {**{k: axes[k].fix(row[k]) for k in names},
                                       **{c: _num(row[c]) for c in cols if c in row},
                                       "n": int(row["n"]), "errors": int(row["errors"])}
@@ -408,7 +419,8 @@ def search(controller: str, axes: dict, fixed: dict, seeds, score, run_kwargs: d
         if b[k] in (tried[0], tried[-1]) and len(tried) > 1:
             on_edge.append(k)
     return {"chosen": {k: b[k] for k in names}, "score": b["score_mean"], "rmse": b.get("rmse_mean"),
-            "input_tv": b.get("input_tv_mean"), "score_ci95": [b["score_ci_low"], b["score_ci_high"]],
+            "input_tv": b.get("input_tv_mean"), "limit_cycle_pp": b.get("limit_cycle_pp_mean"),
+            "score_ci95": [b["score_ci_low"], b["score_ci_high"]],
             "points": sorted(done.values(), key=_order), "extended": extended,
             "on_edge": on_edge, "axes": {k: ax.grid() for k, ax in axes.items()}}
 
@@ -458,7 +470,8 @@ def confirm(controller: str, tried: list, fixed: dict, seeds, score, run_kwargs:
 
 def tune(plant: str = "paper", params=None, out=None, workers: int | None = None, quick: bool = False,
          controllers=CONTROLLERS, keep_others: bool = True, command: str | None = None,
-         regenerate: str | None = None, cache=None, tv_cost: float | None = None, log=print) -> dict:
+         regenerate: str | None = None, cache=None, tv_cost: float | None = None,
+         lc_cost: float | None = None, log=print) -> dict:
     """Tune every controller on one plant by the protocol and store the result.
 
     Parameters
@@ -488,6 +501,9 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     tv_cost : float, optional
         The objective's price of input variation [N/m per input range of mean step total
         variation] (default TV_COST, the protocol's; recorded under "objective").
+    lc_cost : float, optional
+        The objective's price of limit cycles [N/m per N/m of mean step limit-cycle amplitude]
+        (default LC_COST, the protocol's; recorded under "objective").
     log : callable
         Progress lines.
 
@@ -511,7 +527,8 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     fixed = {**fixed_plant, "staircase": "tuning", "step_s": step_s}
     sp = spaces(setup, quick)
     tv_cost = TV_COST if tv_cost is None else tv_cost
-    score = sweep.tv_score(tv_cost, setup.limits.u_max)  # checks tv_cost (finite, >= 0)
+    lc_cost = LC_COST if lc_cost is None else lc_cost
+    score = sweep.tv_score(tv_cost, setup.limits.u_max, lc_cost)  # checks both (finite, >= 0)
     client = None
     if workers is not None and workers > 1:
         client = sweep.start_cluster(workers)
@@ -526,7 +543,7 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
         old = json.loads(out.read_text(encoding="utf-8"))
         if old.get("rig_params") == (None if params is None else _params_dict(params)) and \
                 bool(old.get("quick")) == bool(quick) and \
-                old.get("objective", {}).get("tv_cost", TV_COST) == tv_cost:
+                _prices(old) == (tv_cost, lc_cost):
             results = {c: r for c, r in old.get("controllers", {}).items() if c not in controllers}
     try:
         for c in controllers:
@@ -565,14 +582,22 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
                          "levels": list(tuning_scenario(setup, step_s).levels), "step_s": step_s,
                          "Ts": setup.preset.thermal.Ts},
            "seeds": list(seeds),
-           "objective": {"score": "mean step rmse + tv_cost * mean step input_tv / u_max", "tv_cost": tv_cost,
-                         "u_max": setup.limits.u_max, "units": "N/m"},
+           "objective": {"score": "mean step rmse + tv_cost * mean step input_tv / u_max"
+                                  " + lc_cost * mean step limit_cycle_pp",
+                         "tv_cost": tv_cost, "lc_cost": lc_cost, "u_max": setup.limits.u_max, "units": "N/m"},
            "pi_start": {"rule": "ZN_RULES['pi']", **{k: float(v) for k, v in sp["_pi_start"].items()}},
            "controllers": results, "wall_s": round(time.perf_counter() - t0, 1),
            "versions": sweep.versions(), "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     doc["controllers"] = {c: results[c] for c in CONTROLLERS if c in results}
     store(doc, out)
     return doc
+
+
+def _prices(doc: dict) -> tuple:
+    """(tv_cost, lc_cost) of a stored document's objective (a document made before the limit-cycle
+    price had none: 0)."""
+    obj = doc.get("objective", {})
+    return obj.get("tv_cost", TV_COST), obj.get("lc_cost", 0.0)
 
 
 KIT_RIGS = TUNING_DIR.parent / "rigs"  # the kit's own rig files; their tunings are stored in TUNING_DIR

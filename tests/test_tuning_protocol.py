@@ -143,12 +143,19 @@ def test_tuning_staircase_differs_from_the_scored_one_and_scales_into_the_plant(
     assert sc.levels == tp.TUNING_LEVELS and sc.step_s == tp.TUNING_STEP_S
 
 
-def test_tv_score_adds_the_stated_penalty():
-    t = pd.DataFrame({"rmse": [2.0, 2.0], "input_tv": [0.0, 50.0]})
-    s = sweep.tv_score(tp.TV_COST, 1.0)(t)
-    assert list(s) == [2.0, 2.0 + 50.0 * tp.TV_COST]
+def test_tv_score_adds_the_stated_penalties():
+    t = pd.DataFrame({"rmse": [2.0, 2.0, 2.0], "input_tv": [0.0, 50.0, 0.0],
+                      "limit_cycle_pp": [0.0, 0.0, 3.0]})
+    s = sweep.tv_score(tp.TV_COST, 2.0)(t)  # no limit-cycle price: the RMSE and the variation / u_max
+    assert list(s) == [2.0, 2.0 + 25.0 * tp.TV_COST, 2.0]
+    s = sweep.tv_score(tp.TV_COST, 2.0, tp.LC_COST)(t)
+    assert list(s) == [2.0, 2.0 + 25.0 * tp.TV_COST, 2.0 + 3.0 * tp.LC_COST]
+    # without the price a table need not have the column
+    assert list(sweep.tv_score(0.1)(t[["rmse", "input_tv"]])) == [2.0, 7.0, 2.0]
     with pytest.raises(ValueError, match="tv_cost"):
         sweep.tv_score(-1.0)
+    with pytest.raises(ValueError, match="lc_cost"):
+        sweep.tv_score(0.1, 1.0, float("nan"))
 
 
 STORED = sorted(tp.TUNING_DIR.glob("*.json"))
@@ -161,7 +168,7 @@ def test_stored_tunings_hold_their_command_grid_and_an_interior_choice(path):
     assert doc["staircase"]["levels_paper_range"] == list(tp.TUNING_LEVELS)
     # made by the protocol as it is: its level length and its seeds
     assert doc["staircase"]["step_s"] == tp.TUNING_STEP_S and doc["seeds"] == list(tp.TUNING_SEEDS)
-    assert doc["objective"]["tv_cost"] == tp.TV_COST and doc["versions"]
+    assert tp._prices(doc) == (tp.TV_COST, tp.LC_COST) and doc["versions"]
     assert set(doc["controllers"]) <= set(tp.CONTROLLERS) and "PID" in doc["controllers"]
     for name, r in doc["controllers"].items():
         assert r["command"].startswith("sma-lab tune")
@@ -396,17 +403,24 @@ def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, 
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
     assert doc["quick"] and list(doc["controllers"]) == ["PID"]
     assert "wrote paper.quick.tuning.json" in capsys.readouterr().out
-    assert doc["objective"]["tv_cost"] == tp.TV_COST
-    # another price of input variation: recorded, in the command too, and checked where it enters
+    assert doc["objective"]["tv_cost"] == tp.TV_COST and doc["objective"]["lc_cost"] == tp.LC_COST
+    # other prices of input variation and limit cycles: recorded, in the command too, and checked
+    # where they enter
     assert main(["tune", "--quick", "--only", "PID", "--tv-cost", "nan", "--out", "bad.json"]) == 2
     assert capsys.readouterr().err.strip() == "sma-lab tune: error: --tv-cost must be finite, got nan"
     assert main(["tune", "--quick", "--only", "PID", "--tv-cost", "-0.1", "--out", "bad.json"]) == 2
     assert capsys.readouterr().err.strip() == "sma-lab tune: error: --tv-cost must be >= 0, got -0.1"
+    assert main(["tune", "--quick", "--only", "PID", "--lc-cost", "-1", "--out", "bad.json"]) == 2
+    assert capsys.readouterr().err.strip() == "sma-lab tune: error: --lc-cost must be >= 0, got -1.0"
     assert not (tmp_path / "bad.json").exists()
-    assert main(["tune", "--quick", "--only", "Feedforward", "--tv-cost", "0.3"]) == 0
+    assert main(["tune", "--quick", "--only", "Feedforward", "--lc-cost", "1"]) == 0
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
-    assert doc["objective"]["tv_cost"] == 0.3 and doc["command"].endswith("--quick --tv-cost 0.3")
+    assert doc["objective"]["lc_cost"] == 1.0 and doc["command"].endswith("--quick --lc-cost 1")
     assert list(doc["controllers"]) == ["Feedforward"]  # the PID of another objective is not kept
+    assert main(["tune", "--quick", "--only", "PID", "--tv-cost", "0.3", "--lc-cost", "1"]) == 0
+    doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
+    assert doc["objective"]["tv_cost"] == 0.3 and doc["command"].endswith("--quick --tv-cost 0.3 --lc-cost 1")
+    assert list(doc["controllers"]) == ["PID"]
 
 
 def test_a_stored_quick_document_is_not_taken_for_a_tuning(monkeypatch, tmp_path):

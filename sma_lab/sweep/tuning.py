@@ -36,11 +36,13 @@ def default_score(table):
     return table["rmse"] + OVERSHOOT_COST * table["overshoot_pct"]
 
 
-def tv_score(tv_cost: float, u_max: float = 1.0):
-    """A tuning score that penalises the input's total variation (sma_lab.tuning_protocol).
+def tv_score(tv_cost: float, u_max: float = 1.0, lc_cost: float = 0.0):
+    """A tuning score that penalises the input's total variation and the limit cycles
+    (sma_lab.tuning_protocol).
 
-    score = mean step RMSE [N/m] + tv_cost x mean step input_tv / u_max, so a total variation of
-    one full input range per step costs tv_cost N/m.
+    score = mean step RMSE [N/m] + tv_cost x mean step input_tv / u_max + lc_cost x mean step
+    limit_cycle_pp [N/m], so a total variation of one full input range per step costs tv_cost N/m
+    and a hunt of 1 N/m peak-to-peak at the end of every level costs lc_cost N/m.
 
     Parameters
     ----------
@@ -48,6 +50,9 @@ def tv_score(tv_cost: float, u_max: float = 1.0):
         The penalty [N/m per input range of total variation per step], >= 0.
     u_max : float
         The plant's input range [A^2].
+    lc_cost : float
+        The penalty [N/m per N/m of mean step limit-cycle amplitude], >= 0 (0: the RMSE and the
+        variation only).
 
     Returns
     -------
@@ -56,9 +61,12 @@ def tv_score(tv_cost: float, u_max: float = 1.0):
     """
     tv_cost = check_number("tv_cost", tv_cost, nonneg=True)
     u_max = check_number("u_max", u_max, positive=True)
+    lc_cost = check_number("lc_cost", lc_cost, nonneg=True)
 
     def score(table):
-        return table["rmse"] + tv_cost * table["input_tv"] / u_max
+        s = table["rmse"] + tv_cost * table["input_tv"] / u_max
+        # a zero price adds nothing, not even a NaN of a table without the column
+        return s + lc_cost * table["limit_cycle_pp"] if lc_cost else s
 
     return score
 
