@@ -209,12 +209,9 @@ def _cmd_tune(args) -> int:
         if c not in CONTROLLERS:
             raise ValueError(f"--only {c}: not one of {', '.join(CONTROLLERS)}")
     regenerate = f"sma-lab tune --plant {shlex.quote(args.plant)}" + (" --quick" if args.quick else "")
-    if args.tv_cost is not None:
-        check_number("--tv-cost", args.tv_cost, nonneg=True)
-        regenerate += f" --tv-cost {args.tv_cost:g}"
-    if args.lc_cost is not None:
-        check_number("--lc-cost", args.lc_cost, nonneg=True)
-        regenerate += f" --lc-cost {args.lc_cost:g}"
+    for flag, price in (("--tv-cost", args.tv_cost), ("--lc-cost", args.lc_cost)):  # the objective's prices
+        if price is not None:
+            regenerate += f" {flag} {check_number(flag, price, nonneg=True):g}"
     doc = tune(name, params, out=out, workers=args.workers, quick=args.quick, controllers=only,
                command=command, regenerate=regenerate, cache=args.cache, tv_cost=args.tv_cost,
                lc_cost=args.lc_cost)

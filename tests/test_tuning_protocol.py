@@ -404,6 +404,10 @@ def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, 
     assert doc["quick"] and list(doc["controllers"]) == ["PID"]
     assert "wrote paper.quick.tuning.json" in capsys.readouterr().out
     assert doc["objective"]["tv_cost"] == tp.TV_COST and doc["objective"]["lc_cost"] == tp.LC_COST
+    # every point tried keeps the terms of its score, the limit cycle's too, so any price can be re-scored
+    pid = doc["controllers"]["PID"]
+    assert pid["limit_cycle_pp"] is not None and pid["limit_cycle_pp"] >= 0
+    assert all(p["limit_cycle_pp_mean"] >= 0 and p["input_tv_mean"] >= 0 for p in pid["points"] if p["n"])
     # other prices of input variation and limit cycles: recorded, in the command too, and checked
     # where they enter
     assert main(["tune", "--quick", "--only", "PID", "--tv-cost", "nan", "--out", "bad.json"]) == 2
