@@ -212,11 +212,15 @@ def _cmd_tune(args) -> int:
     for flag, price in (("--tv-cost", args.tv_cost), ("--lc-cost", args.lc_cost)):  # the objective's prices
         if price is not None:
             regenerate += f" {flag} {check_number(flag, price, nonneg=True):g}"
+    if args.screen:
+        regenerate += " --screen"
     doc = tune(name, params, out=out, workers=args.workers, quick=args.quick, controllers=only,
                command=command, regenerate=regenerate, cache=args.cache, tv_cost=args.tv_cost,
-               lc_cost=args.lc_cost)
+               lc_cost=args.lc_cost, screen_round=args.screen)
     for c, r in doc["controllers"].items():
         ext = f"; extended {len(r['extended'])}x" if r["extended"] else ""
+        if r.get("screen") and r["screen"]["lc_worst"] is not None:
+            ext += f"; screening round's worst limit cycle {r['screen']['lc_worst']:.2f} N/m"
         print(f"{c}: {r['chosen']} score {r['score']:.4f} N/m{ext}")
     print(f"wrote {out} ({doc['wall_s']} s)")
     if params is not None:  # a rig file: how to score it (compare finds the default full run's file)
@@ -451,6 +455,11 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--lc-cost", type=float, default=None,
                     help="the objective's price of limit cycles [N/m per N/m of mean step limit-cycle "
                          f"amplitude] (default: the protocol's LC_COST, {LC_COST:g})")
+    tu.add_argument("--screen", action="store_true",
+                    help="a screening round: every candidate (each EKF-MPC structure's chosen point) run on "
+                         "a scan of the range in 4 N/m steps (SCREEN_LEVELS); the best one whose limit "
+                         "cycle stays within LC_LIMIT on every level and whose input variation over the "
+                         "scan within TV_RATIO_LIMIT x the PI's is kept")
     tu.add_argument("--cache", default=None,
                     help="folder keeping every tuning run's points (a rerun of the same code computes "
                          "only the missing ones)")

@@ -23,6 +23,11 @@ What `sma-lab tune` runs and what sma_lab.pipeline and `sma-lab reproduce` read 
   150 -> 120 and on the first, 10 N/m step) and on their tuning staircase hardly at all (0.05-0.15
   N/m mean): a hunt is an event of one seed-level in ten or twenty, mostly on or just after a
   10 N/m step, which the tuning staircase has not (docs/control_scores.md, "Pricing the limit cycle").
+- **Screening round** (``--screen``, ``screen``, ``passes``, ``pick``; off in the stored
+  tunings): every candidate (each EKF-MPC structure's chosen point, the PI's and the feedforward's)
+  run on ``SCREEN_LEVELS`` (the range scanned up and down in 4 N/m steps) on ``SCREEN_SEEDS``; the
+  best one whose limit cycle stays within ``LC_LIMIT`` on every seed-level and whose input variation
+  over the scan within ``TV_RATIO_LIMIT`` x the PI's is kept (all are candidates if none passes).
 - **Search spaces** (``SPACES``, the one place they are defined): each knob an ``Axis``, a
   geometric grid around a start (the PI's start is the Ziegler-Nichols PI rule, ZN_RULES["pi"],
   on the plant's relay experiment). Coarse grid (the product of the axes), then, while the best
@@ -57,6 +62,20 @@ TUNING_SEEDS = (101, 102, 103, 104)  # sweep seeds of the tuning runs (Table 5 i
 # minimum of several searches on four noisy seeds is biased towards whichever got lucky seeds: the
 # structures' scores differ by less than their intervals (docs/control_scores.md).
 CONFIRM_SEEDS = (105, 106, 107, 108)
+# The screening round (`sma-lab tune --screen`, off in the stored tunings): every candidate (each
+# EKF-MPC structure's chosen point; the PI's and the feedforward's one) run on a scan of the range,
+# 80 -> 152 N/m and back in 4 N/m steps (paper range, 40 s levels), on two seeds. A candidate passes
+# if its limit cycle stays within LC_LIMIT on every seed-level and its input variation over the scan
+# within TV_RATIO_LIMIT x the PI's there: issue 11's limit-cycle point at every level of the range
+# rather than at Table 5's five, and its input-variation point over the whole scan. The best-scoring
+# candidate that passes is kept (all are candidates if none does). Small steps are where the
+# EKF-MPCs without the steady-state target hunted (9-26 of 36 levels), and a staircase stepping like
+# Table 5 at levels 2-4 N/m off its own missed the thick wire's hunt at 90 N/m, which it shows on
+# every seed (docs/control_scores.md, "A steady-state target").
+SCREEN_LEVELS = tuple(80.0 + 4.0 * i for i in range(19)) + tuple(148.0 - 4.0 * i for i in range(18))  # [N/m]
+SCREEN_SEEDS = TUNING_SEEDS[:2]  # a hunt on a small step is a property of the level, seen on most seeds
+LC_LIMIT = 1.0  # [N/m] peak-to-peak on every level (issue 11)
+TV_RATIO_LIMIT = 1.5  # [-] input total variation over the scan against the PI's (issue 11: 1.5 per level)
 TV_COST = 0.01  # [N/m] per input range u_max of mean step input total variation
 LC_COST = 0.0  # [N/m] per N/m of mean step limit-cycle amplitude (peak-to-peak)
 MAX_EXTEND = 3  # rounds of edge extension per controller
@@ -229,8 +248,8 @@ def spaces(setup, quick: bool = False) -> dict:
     return out
 
 
-def tuning_scenario(setup, step_s: float = TUNING_STEP_S):
-    """The tuning staircase in a set-up's range.
+def tuning_scenario(setup, step_s: float = TUNING_STEP_S, levels=TUNING_LEVELS):
+    """The tuning staircase (or the screening round's, levels=SCREEN_LEVELS) in a set-up's range.
 
     Parameters
     ----------
@@ -238,16 +257,18 @@ def tuning_scenario(setup, step_s: float = TUNING_STEP_S):
         The set-up (its identified output range).
     step_s : float
         Seconds per level [s].
+    levels : sequence of float
+        The levels in the paper's model range [N/m] (default TUNING_LEVELS).
 
     Returns
     -------
     sma_lab.loop.Scenario
-        TUNING_LEVELS scaled into the plant's range.
+        The levels scaled into the plant's range.
     """
     from .loop import Scenario
     from .pipeline import scaled_levels
 
-    return Scenario(levels=scaled_levels((setup.limits.y_min, setup.limits.y_max), TUNING_LEVELS),
+    return Scenario(levels=scaled_levels((setup.limits.y_min, setup.limits.y_max), levels),
                     step_s=step_s, Ts=setup.preset.thermal.Ts)
 
 
@@ -468,10 +489,110 @@ def confirm(controller: str, tried: list, fixed: dict, seeds, score, run_kwargs:
     return min(range(len(tried)), key=lambda i: tried[i]["score_all"])
 
 
+def screen(controller: str, candidates: list, fixed: dict, seeds, run_kwargs: dict, log=print) -> None:
+    """The screening round: each candidate's chosen point on the screening staircase (SCREEN_LEVELS).
+
+    Parameters
+    ----------
+    controller : str
+        The controller.
+    candidates : list of dict
+        {"structure", "chosen", ...} each; each gains "screen": {"n" (runs that ended),
+        "lc_worst" (the worst seed-level limit cycle [N/m]), "levels_over" (seed-levels over
+        LC_LIMIT), "input_tv_levels" (each level's mean input total variation over the runs [A^2]),
+        "rmse_mean" [N/m]}, the numbers None if every run failed.
+    fixed : dict
+        The plant and scenario knobs of the search (its staircase is replaced by the screening one).
+    seeds : sequence of int
+        The round's seeds (SCREEN_SEEDS).
+    run_kwargs : dict
+        For sma_lab.sweep.tuning_table.
+    log : callable
+        Progress lines.
+    """
+    import numpy as np
+
+    from .sweep import tuning_table
+
+    for t in candidates:
+        space = {k: [v] for k, v in t["chosen"].items() if k not in t["structure"]}
+        tab = tuning_table(controller, space, {**fixed, **t["structure"], "staircase": "screen"}, list(seeds),
+                           **run_kwargs)
+        pts = tab.attrs["points"]
+        ok = pts[pts["status"] == "ok"] if "status" in pts else pts.iloc[:0]
+        steps = range(1, len(SCREEN_LEVELS))  # the runs' per-level columns (sweep: closed_loop)
+        lc = ok[[f"limit_cycle_pp_step{j}" for j in steps]].to_numpy(float) if len(ok) else None
+        tv = ok[[f"input_tv_step{j}" for j in steps]].to_numpy(float) if len(ok) else None
+        t["screen"] = {"n": len(ok),
+                       "lc_worst": None if lc is None else _num(lc.max()),
+                       "levels_over": None if lc is None else int(np.sum(lc > LC_LIMIT)),
+                       "input_tv_levels": None if tv is None else [_num(v) for v in tv.mean(axis=0)],
+                       "rmse_mean": None if lc is None else _num(ok["rmse"].mean())}
+        h = t["screen"]
+        log(f"  {controller} {t['structure'] or ''}: screening round, worst limit cycle {h['lc_worst']} N/m "
+            f"({h['levels_over']} seed-levels over {LC_LIMIT:g}), input variation per level "
+            f"{h['input_tv_levels']}")
+
+
+def passes(candidate: dict, tv_ref=None) -> bool:
+    """Whether a screened candidate meets the round's two points.
+
+    Parameters
+    ----------
+    candidate : dict
+        With "screen" (screen).
+    tv_ref : sequence of float, optional
+        The PI's input variation per level on the same round [A^2] (None: that point not checked).
+
+    Returns
+    -------
+    bool
+        Every run ended, the worst seed-level limit cycle <= LC_LIMIT and (with tv_ref) the input
+        variation over the whole scan <= TV_RATIO_LIMIT x the PI's: over its 36 small steps, where
+        a PI's variation per level is mostly its noise, a per-level ratio would judge the noise.
+    """
+    h = candidate.get("screen") or {}
+    if h.get("lc_worst") is None or h["lc_worst"] > LC_LIMIT:
+        return False
+    if tv_ref is None:
+        return True
+    tv = h.get("input_tv_levels")
+    if tv is None or any(v is None for v in tv) or any(v is None for v in tv_ref):
+        return False
+    return sum(tv) <= TV_RATIO_LIMIT * sum(tv_ref)
+
+
+def pick(candidates: list, screened: bool = False, tv_ref=None) -> int:
+    """The candidate kept: the lowest score over all seeds ("score_all", else "score"), among those that
+    pass the screening round (passes) if it ran and any does, else among all of them.
+
+    Parameters
+    ----------
+    candidates : list of dict
+        {"score", optional "score_all", optional "screen"} each.
+    screened : bool
+        Whether the screening round ran.
+    tv_ref : sequence of float, optional
+        The PI's input variation per level on the round [A^2] (passes).
+
+    Returns
+    -------
+    int
+        The index kept.
+    """
+    def order(i):
+        t = candidates[i]
+        s = t.get("score_all", t["score"])
+        return math.inf if s is None else s
+
+    ok = [i for i, t in enumerate(candidates) if passes(t, tv_ref)] if screened else []
+    return min(ok or range(len(candidates)), key=order)
+
+
 def tune(plant: str = "paper", params=None, out=None, workers: int | None = None, quick: bool = False,
          controllers=CONTROLLERS, keep_others: bool = True, command: str | None = None,
          regenerate: str | None = None, cache=None, tv_cost: float | None = None,
-         lc_cost: float | None = None, log=print) -> dict:
+         lc_cost: float | None = None, screen_round: bool = False, log=print) -> dict:
     """Tune every controller on one plant by the protocol and store the result.
 
     Parameters
@@ -504,6 +625,9 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     lc_cost : float, optional
         The objective's price of limit cycles [N/m per N/m of mean step limit-cycle amplitude]
         (default LC_COST, the protocol's; recorded under "objective").
+    screen_round : bool
+        Run the screening round (screen on SCREEN_SEEDS, pick; recorded under "screen" in the
+        document and in each candidate).
     log : callable
         Progress lines.
 
@@ -524,6 +648,7 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     setup = setup_for(params)
     step_s = 10.0 if quick else TUNING_STEP_S
     seeds = TUNING_SEEDS[:1] if quick else TUNING_SEEDS
+    screen_seeds = SCREEN_SEEDS[:1] if quick else SCREEN_SEEDS
     fixed = {**fixed_plant, "staircase": "tuning", "step_s": step_s}
     sp = spaces(setup, quick)
     tv_cost = TV_COST if tv_cost is None else tv_cost
@@ -543,7 +668,7 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
         old = json.loads(out.read_text(encoding="utf-8"))
         if old.get("rig_params") == (None if params is None else _params_dict(params)) and \
                 bool(old.get("quick")) == bool(quick) and \
-                _prices(old) == (tv_cost, lc_cost):
+                _prices(old) == (tv_cost, lc_cost) and bool(old.get("screen")) == bool(screen_round):
             results = {c: r for c, r in old.get("controllers", {}).items() if c not in controllers}
     try:
         for c in controllers:
@@ -562,9 +687,18 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
                                   "score_ci95": r["score_ci95"], "points": r["points"],
                                   "on_edge": r["on_edge"]})
             if len(tried) > 1 and not quick:
-                res = runs[confirm(c, tried, fixed, seeds, score, run_kwargs, log)]
-            else:
-                res = min(runs, key=lambda r: r["score"])
+                confirm(c, tried, fixed, seeds, score, run_kwargs, log)  # each structure's score_all
+            cands = tried or [{"structure": {}, "chosen": r["chosen"], "score": r["score"]} for r in runs]
+            if screen_round:
+                screen(c, cands, fixed, screen_seeds, run_kwargs, log)
+            # the PI is tuned first: its variation on the round is the others' reference
+            pi_screen = results.get("PID", {}).get("screen") or {}
+            tv_ref = None if c == "PID" else pi_screen.get("input_tv_levels")
+            i = pick(cands, screen_round, tv_ref)
+            res = runs[i]
+            if screen_round:
+                res["screen"] = {**cands[i]["screen"], "passed": passes(cands[i], tv_ref),
+                                 "tv_reference": tv_ref}
             if tried:
                 res["structures"] = tried
             res["wall_s"] = round(time.perf_counter() - tc, 1)
@@ -582,6 +716,11 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
                          "levels": list(tuning_scenario(setup, step_s).levels), "step_s": step_s,
                          "Ts": setup.preset.thermal.Ts},
            "seeds": list(seeds),
+           "screen": None if not screen_round else {
+               "levels_paper_range": list(SCREEN_LEVELS),
+               "levels": list(tuning_scenario(setup, step_s, SCREEN_LEVELS).levels),
+               "step_s": step_s, "seeds": list(screen_seeds), "lc_limit": LC_LIMIT,
+               "tv_ratio_limit": TV_RATIO_LIMIT},
            "objective": {"score": "mean step rmse + tv_cost * mean step input_tv / u_max"
                                   " + lc_cost * mean step limit_cycle_pp",
                          "tv_cost": tv_cost, "lc_cost": lc_cost, "u_max": setup.limits.u_max, "units": "N/m"},

@@ -95,8 +95,8 @@ def test_cold_retry_converges_where_second_order_corrections_cycle():
     setup = dataclasses.replace(setup, preset=preset, limits=limits)
     mpc = pl.make_ekf_mpc(setup, pl.MPC_SETTINGS.with_(R=k["R"], tail_tau=k["tail_tau"])).mpc
     pb, s = mpc.problem, mpc.settings
-    args = dict(x0=np.zeros(pb.nz), p=np.r_[KINK_STATE, 0.00024347103537003534, 110.96], lbx=pb.lbx,
-                ubx=pb.ubx, lbg=pb.lbg, ubg=pb.ubg)
+    p = mpc._params(np.asarray(KINK_STATE), 0.00024347103537003534, 110.96)
+    args = dict(x0=np.zeros(pb.nz), p=p, lbx=pb.lbx, ubx=pb.ubx, lbg=pb.lbg, ubg=pb.ubg)
     # IPOPT's defaults (second-order corrections on) cycle to the iteration limit here ...
     nlp = {"x": pb.z, "p": pb.p, "f": pb.cost, "g": pb.g}
     default = ca.nlpsol("d", "ipopt", nlp, {"expand": True, "print_time": False, "error_on_fail": False,

@@ -88,6 +88,38 @@ def test_confirmation_keeps_the_structure_best_over_all_seeds_not_the_luckiest_s
     assert tried[1]["confirm_score"] == pytest.approx(4.2)
 
 
+def _screened(lc, tv=(1.0, 1.0)):
+    return {"screen": {"lc_worst": lc, "input_tv_levels": list(tv)}}
+
+
+def test_the_screening_round_keeps_the_best_candidate_that_neither_hunts_nor_chatters():
+    tried = [{"score": 4.0, "score_all": 4.1, **_screened(2.2)},              # best, but hunts
+             {"score": 4.2, "score_all": 4.2, **_screened(0.4, (3.1, 3.1))},  # varies 1.55x the PI's
+             {"score": 4.2, "score_all": 4.3, **_screened(0.4, (1.0, 5.0))},  # 1.5x over the scan: passes
+             {"score": 4.1, "score_all": 4.4, **_screened(0.9)},
+             {"score": 3.9, "score_all": 4.0, **_screened(None)}]  # every run failed: does not pass
+    assert tp.pick(tried, screened=True, tv_ref=(2.0, 2.0)) == 2
+    assert tp.pick(tried, screened=True) == 1  # no reference: the limit cycle only
+    assert tp.pick(tried) == 4  # no round: the lowest score over all seeds, as before
+    assert tp.passes(tried[3], (2.0, 2.0)) and not tp.passes(tried[0]) and not tp.passes(tried[4])
+    assert not tp.passes({"screen": {"lc_worst": 0.1, "input_tv_levels": [1.0, None]}}, (1.0, 1.0))
+    every = [{"score_all": 4.1, "score": 4.0, **_screened(2.0)},
+             {"score_all": 4.0, "score": 4.1, **_screened(3.0)}]
+    assert tp.pick(every, screened=True) == 1  # none passes: the lowest score, the round recorded
+
+
+def test_screening_staircase_scans_the_range_both_ways_in_small_steps_on_other_seeds():
+    steps = np.diff(tp.SCREEN_LEVELS)
+    assert set(np.abs(steps)) == {4.0}  # smaller than any step of Table 5 or of the tuning staircase
+    top = int(np.argmax(tp.SCREEN_LEVELS))
+    assert np.all(steps[:top] > 0) and np.all(steps[top:] < 0)  # up the range, then down
+    lo, hi = min(paper.TABLE5_LEVELS), max(paper.TABLE5_LEVELS)
+    assert min(tp.SCREEN_LEVELS) <= lo and max(tp.SCREEN_LEVELS) >= hi  # the scored range, all of it
+    assert not set(tp.SCREEN_SEEDS) & set(range(10))
+    sc = tp.tuning_scenario(pl.paper_setup(), 5.0, tp.SCREEN_LEVELS)
+    assert sc.levels == tp.SCREEN_LEVELS and sc.step_s == 5.0
+
+
 def test_search_cache_is_keyed_by_the_code_as_well_as_the_grid(monkeypatch, tmp_path):
     # an edited kit must not be handed the scores its previous version left in --cache
     outs = []
@@ -169,6 +201,11 @@ def test_stored_tunings_hold_their_command_grid_and_an_interior_choice(path):
     # made by the protocol as it is: its level length and its seeds
     assert doc["staircase"]["step_s"] == tp.TUNING_STEP_S and doc["seeds"] == list(tp.TUNING_SEEDS)
     assert tp._prices(doc) == (tp.TV_COST, tp.LC_COST) and doc["versions"]
+    if doc.get("screen"):
+        assert doc["screen"]["levels_paper_range"] == list(tp.SCREEN_LEVELS)
+        assert doc["screen"]["seeds"] == list(tp.SCREEN_SEEDS)
+        limits = (doc["screen"]["lc_limit"], doc["screen"]["tv_ratio_limit"])
+        assert limits == (tp.LC_LIMIT, tp.TV_RATIO_LIMIT)
     assert set(doc["controllers"]) <= set(tp.CONTROLLERS) and "PID" in doc["controllers"]
     for name, r in doc["controllers"].items():
         assert r["command"].startswith("sma-lab tune")
@@ -185,7 +222,9 @@ def test_stored_tunings_hold_their_command_grid_and_an_interior_choice(path):
                 n1, n2 = len(tp.TUNING_SEEDS), len(tp.CONFIRM_SEEDS)
                 mean = (st["score"] * n1 + st["confirm_score"] * n2) / (n1 + n2)
                 assert st["score_all"] == pytest.approx(mean)
-            best = min(r["structures"], key=lambda st: st["score_all"])
+            # screened: the best that passed is kept, the best of all only if none did
+            tv_ref = doc["controllers"]["PID"].get("screen", {}).get("input_tv_levels")
+            best = r["structures"][tp.pick(r["structures"], bool(doc.get("screen")), tv_ref)]
             assert best["chosen"] == r["chosen"] and best["score"] == pytest.approx(r["score"])
             assert all(st["on_edge"] == [] for st in r["structures"])
     assert tp.load_stored(path.stem)["path"].endswith(f"data/tuning/{path.name}")
@@ -425,6 +464,22 @@ def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, 
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
     assert doc["objective"]["tv_cost"] == 0.3 and doc["command"].endswith("--quick --tv-cost 0.3 --lc-cost 1")
     assert list(doc["controllers"]) == ["PID"]
+    assert doc["screen"] is None and "screen" not in doc["controllers"]["PID"]
+    # the screening round: the chosen point run on the screening staircase, recorded with the staircase
+    assert main(["tune", "--quick", "--only", "PID", "--tv-cost", "0.3", "--lc-cost", "1", "--screen"]) == 0
+    assert "screening round's worst limit cycle" in capsys.readouterr().out
+    doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
+    assert doc["command"].endswith("--lc-cost 1 --screen")
+    hr = doc["screen"]
+    assert hr["levels_paper_range"] == list(tp.SCREEN_LEVELS) and hr["seeds"] == list(tp.SCREEN_SEEDS[:1])
+    assert hr["lc_limit"] == tp.LC_LIMIT and hr["step_s"] == 10.0
+    h = doc["controllers"]["PID"]["screen"]
+    assert h["n"] == 1 and h["lc_worst"] >= 0 and h["rmse_mean"] > 0 and h["tv_reference"] is None
+    assert len(h["input_tv_levels"]) == len(tp.SCREEN_LEVELS) - 1 and h["passed"] == (h["lc_worst"] <= 1.0)
+    # a document of the other kind of round is not merged into
+    assert main(["tune", "--quick", "--only", "Feedforward", "--tv-cost", "0.3", "--lc-cost", "1"]) == 0
+    doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
+    assert list(doc["controllers"]) == ["Feedforward"]
 
 
 def test_a_stored_quick_document_is_not_taken_for_a_tuning(monkeypatch, tmp_path):

@@ -11,8 +11,12 @@ not u - u_ss, so at a steady state of the loop (du = 0, innovation 0) the measur
 the model's output plus d_y, and the MPC has put that sum on y_ref: no steady error whatever the
 model's constant error (as long as there are as many disturbances as measured outputs, T and y:
 with d_y alone a thermal model error leaves a persistent temperature innovation and a biased
-estimate, notebook 06). No separate target calculation is needed for a single output: the
-prediction's own steady state is the target. With disturbance='none' the model is the paper's
+estimate, notebook 06). That holds where the model's gain is not zero. Below the transformation
+band, or inside a hysteresis loop's dead zone, a whole interval of inputs leads to the same stiffness,
+and a small step that needs the input moved across it can cost more to make than to keep within the
+horizon: the optional target calculation (MPCSettings.target_weight, MPCProblem.steady_target, the
+held input whose steady stiffness is the reference) gives the plan the input it must end at.
+With disturbance='none' the model is the paper's
 12-state one and a model error stays in the loop as a steady error (notebook 06 shows both).
 """
 

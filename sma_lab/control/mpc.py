@@ -119,6 +119,19 @@ class MPCSettings:
         also a bet on the next step (a spring left to cool towards its cooling branch answers the
         next cooling step sooner), so it is a structure the tuning protocol tries per plant
         (sma_lab.tuning_protocol.MPC_STRUCTURES; docs/control_scores.md, "A hold term").
+    target_weight : float
+        Weight (same units as R; default 0: none) on the plan's final, held input differing from
+        the steady-state target u_s: the held input whose steady stiffness (the model's y_ss from
+        the estimate, its disturbance included) is nearest the reference, among equals the one
+        nearest the input that holds the temperature (MPCProblem.steady_target). Needs the
+        augmented model's ``casadi().y_ss``. Why: the move weight R prices each increment, the
+        tracking cost a 1.5 s horizon; a small step that needs a large input change (from a
+        cold spring below its transformation band, or across a dead zone) then costs more to
+        make than its error costs to keep, and the plan keeps it: from a cold spring a 4 N/m step
+        waited 80 s at the holding input (docs/control_scores.md, "A steady-state target"). The
+        target is where the input must end; the term pulls the plan there (Muske and Badgwell
+        2002, Pannocchia and Rawlings 2003: the regulator penalises the distance to the target
+        that the disturbance estimate gives), and the target is one of the start plans.
     move_l1 : float
         Weight (default 0: none) on the moves' absolute size, sum_i |du_i| / u_span (raw weights:
         sum_i |du_i| [1/A^2]), smoothed below MOVE_L1_SMOOTH of the input range so that the cost
@@ -206,6 +219,7 @@ class MPCSettings:
     Q_terminal: float = 0.0
     tail_tau: float = 0.0
     hold_weight: float = 0.0
+    target_weight: float = 0.0
     input_weight: float = 0.0
     move_l1: float = 0.0
     u_min: float | None = None
@@ -256,6 +270,8 @@ class MPCSettings:
                                                              nonneg=True))
         object.__setattr__(self, "input_weight", check_number("MPCSettings.input_weight", self.input_weight,
                                                               nonneg=True))
+        object.__setattr__(self, "target_weight", check_number("MPCSettings.target_weight",
+                                                               self.target_weight, nonneg=True))
         object.__setattr__(self, "move_l1", check_number("MPCSettings.move_l1", self.move_l1, nonneg=True))
         for name in ("y_span", "u_span"):
             if getattr(self, name) is not None:
@@ -333,6 +349,8 @@ class MPCSettings:
 
 
 TAIL_POINTS = 4  # the tail's quadrature points (MPCSettings.tail_tau)
+TARGET_POINTS = 129  # inputs on which the steady-state target is sought (MPCProblem.steady_target)
+TARGET_TOL = 0.02  # [N/m] steady stiffnesses within this of the nearest count as equal (steady_target)
 # MPCSettings.move_l1's smoothing [fraction of the input range]: |v| is replaced by sqrt(v^2 + d^2) - d,
 # quadratic below ~d (1e-3 A^2 on a 1 A supply, under the noise of a held input), linear above
 MOVE_L1_SMOOTH = 1e-3
@@ -412,7 +430,8 @@ class MPCProblem:
     """The symbolic prediction shared by both solvers.
 
     Decision vector z = [du (Nc), sigma (1, only with soft output bounds)]; parameters
-    p = [x_hat (nx), u_prev, y_ref]. Constraints g = [u(k..k+Nc-1), y(k+2..k+Np) - sigma,
+    p = [x_hat (nx), u_prev, y_ref, u_target (steady_target; 0 when MPCSettings.target_weight is 0)].
+    Constraints g = [u(k..k+Nc-1), y(k+2..k+Np) - sigma,
     y(k+2..k+Np) + sigma] with bounds [u_min, u_max], (-inf, y_max], [y_min, inf).
     """
 
@@ -425,8 +444,8 @@ class MPCProblem:
         z = ca.SX.sym("z", nz)
         du = z[:Nc]
         sigma = z[Nc] if s.soft_output else ca.SX(0)
-        p = ca.SX.sym("p", nx + 2)
-        x, u_prev, y_ref = p[:nx], p[nx], p[nx + 1]
+        p = ca.SX.sym("p", nx + 3)
+        x, u_prev, y_ref, u_target = p[:nx], p[nx], p[nx + 1], p[nx + 2]
         y_of = getattr(cm, "y", None)
         if y_of is None:  # the plain 12-state model: y = sum p_i w_i
             p_w = ca.DM(model.p)
@@ -445,15 +464,24 @@ class MPCProblem:
         if s.weights == "normalised":
             q, r_du = math.sqrt(s.Q) / s.y_span, math.sqrt(s.R) / s.u_span
             q_f, r_hold = math.sqrt(s.Q_terminal) / s.y_span, math.sqrt(s.hold_weight) / s.u_span
-            r_in = math.sqrt(s.input_weight) / s.u_span
+            r_in, r_tgt = math.sqrt(s.input_weight) / s.u_span, math.sqrt(s.target_weight) / s.u_span
         else:
             q, r_du, q_f = math.sqrt(s.Q), math.sqrt(s.R), math.sqrt(s.Q_terminal)
             r_hold, r_in = math.sqrt(s.hold_weight), math.sqrt(s.input_weight)
+            r_tgt = math.sqrt(s.target_weight)
         res = [q * (y_plan - y_ref), r_du * du]
         if s.hold_weight > 0:
             res.append(r_hold * (u_cum[Nc - 1] - holding_input(model, p[:nx])))
         if s.input_weight > 0:
             res.append(r_in * (u_cum[Nc - 1] - s.u_min))
+        self._y_ss_grid, self._model = None, model
+        if s.target_weight > 0:
+            if getattr(cm, "y_ss", None) is None:
+                raise ValueError("MPCSettings.target_weight > 0 needs a model with casadi().y_ss (the "
+                                 "offset-free EKF-MPC's AugmentedModel)")
+            res.append(r_tgt * (u_cum[Nc - 1] - u_target))
+            self._u_grid = np.linspace(s.u_min, s.u_max, TARGET_POINTS)
+            self._y_ss_grid = cm.y_ss.map(TARGET_POINTS)  # every grid input's steady stiffness in one call
         if s.Q_terminal > 0:
             y_ss = getattr(cm, "y_ss", None)
             y_end = y_ss(x, u_cum[Nc - 1]) if y_ss is not None else y_plan[-1]
@@ -488,6 +516,7 @@ class MPCProblem:
         self.cost_fn = ca.Function("cost", [z, p], [self.cost])
         self.u_min, self.u_max, self.du_min, self.du_max = s.u_min, s.u_max, s.du_min, s.du_max
         self.start_candidates = s.start_candidates
+        self._y_ss_fn = None
         self._cost_many = None
 
     def machine(self, fn):
@@ -498,14 +527,16 @@ class MPCProblem:
 
         return compiled_function(fn)
 
-    def candidates(self, z_shift, u_prev: float) -> list:
+    def candidates(self, z_shift, u_prev: float, u_target: float | None = None) -> list:
         """Candidate start plans: the shifted one, hold, the fastest moves to the top, the
-        middle and the bottom of the input range, and small moves of 3 % and 10 % of the range
-        either way (MPCSettings.start_candidates)."""
+        middle and the bottom of the input range, small moves of 3 % and 10 % of the range
+        either way (MPCSettings.start_candidates), and with a u_target [A^2] the fastest move to it."""
         out = [np.asarray(z_shift, dtype=float), np.zeros(self.nz)]
         span = self.u_max - self.u_min
         targets = [self.u_max, 0.5 * (self.u_min + self.u_max), self.u_min]
         targets += [u_prev + f * span for f in (-0.1, -0.03, 0.03, 0.1)]  # small moves: a dead zone's edge
+        if u_target is not None:
+            targets.append(u_target)
         lo, hi = self.du_min, self.du_max
         for target in targets:
             target = min(max(target, self.u_min), self.u_max)
@@ -516,11 +547,44 @@ class MPCProblem:
             out.append(np.array(du))
         return out
 
+    def steady_target(self, x_hat, y_ref: float) -> float:
+        """The steady-state target u_s (MPCSettings.target_weight) [A^2].
+
+        On TARGET_POINTS inputs spread over the supply's range, the steady stiffness each would
+        lead to from x_hat (the model's y_ss: the temperature's steady state, one play step
+        there, the disturbance estimate added); u_s is the one nearest y_ref, and among those
+        within TARGET_TOL of the nearest (a whole interval of inputs holds a stiffness inside a
+        hysteresis loop, or below the transformation band) the one nearest the input that holds
+        the temperature where it is (holding_input): the least move that ends at the reference.
+        A grid, not a root search: y_ss is flat over such intervals, where Newton's method has no
+        slope to follow.
+
+        Parameters
+        ----------
+        x_hat : numpy.ndarray
+            The state estimate (nx,).
+        y_ref : float
+            The reference [N/m].
+
+        Returns
+        -------
+        float
+            u_s [A^2], within [u_min, u_max].
+        """
+        if self._y_ss_fn is None:
+            self._y_ss_fn = NumericFunction(self.machine(self._y_ss_grid))
+        x_hat = np.asarray(x_hat, dtype=float)
+        ys = np.asarray(self._y_ss_fn(x_hat, self._u_grid), dtype=float).ravel()  # x_hat for every column
+        err = np.abs(ys - y_ref)
+        near = np.flatnonzero(err <= err.min() + TARGET_TOL)
+        u_hold = float(holding_input(self._model, x_hat))
+        return float(self._u_grid[near[np.argmin(np.abs(self._u_grid[near] - u_hold))]])
+
     def best_start(self, z_shift, p) -> tuple:
         """(z0, shifted): the candidate of lowest cost, and whether it is the shifted plan."""
         if not self.start_candidates:
             return np.asarray(z_shift, dtype=float), True
-        cands = self.candidates(z_shift, float(p[-2]))
+        cands = self.candidates(z_shift, float(p[-3]), float(p[-1]) if self._y_ss_grid is not None else None)
         if self._cost_many is None:  # every candidate's cost in one compiled call
             self._cost_many = NumericFunction(self.machine(self.cost_fn.map(len(cands))))
         costs = self._cost_many(np.column_stack(cands), p).ravel()
@@ -571,7 +635,10 @@ class MPCBase:
         if x_hat.shape != (self.model.nx,) or not np.isfinite(x_hat).all():
             raise ValueError(f"x_hat must be a finite vector of shape ({self.model.nx},)")
         # np.concatenate, not np.r_: np.r_ parses its index each call (~10 us a step here)
-        return np.concatenate((x_hat, (check_number("u_prev", u_prev), check_number("y_ref", y_ref))))
+        y_ref = check_number("y_ref", y_ref)
+        pb = self.problem
+        u_target = pb.steady_target(x_hat, y_ref) if pb._y_ss_grid is not None else 0.0
+        return np.concatenate((x_hat, (check_number("u_prev", u_prev), y_ref, u_target)))
 
     def _shifted(self):
         """The previous plan moved one sample ahead (last increment 0), slack reset to 0."""

@@ -18,8 +18,8 @@ MPC_CONTROLLERS = ("EKF-MPC", "EKF-RTI-MPC")
 # the pipeline's EKF-MPC defaults (sma_lab.pipeline.MPC_SETTINGS, MPC_DISTURBANCE, MPC_Q_D; a test
 # checks they agree), typed here so that building the registry imports no solver
 MPC_KNOB_DEFAULTS = {"Np": 15, "Nc": 3, "Q": 1.0, "R": 0.05, "disturbance": "output", "q_d": 0.2,
-                     "Q_terminal": 3.0, "tail_tau": 0.0, "hold_weight": 0.0, "input_weight": 0.0,
-                     "move_l1": 0.0, "tol": 1e-6}
+                     "Q_terminal": 3.0, "tail_tau": 0.0, "hold_weight": 0.0, "target_weight": 0.0,
+                     "input_weight": 0.0, "move_l1": 0.0, "tol": 1e-6}
 CONTROLLER_CHOICES = MPC_CONTROLLERS + ("PID", "Feedforward")
 
 
@@ -90,10 +90,11 @@ def _stage_setup(p: dict):
 
 
 def _scenario(p: dict, setup):
-    if p.get("staircase", "table5") == "tuning":
-        from ..tuning_protocol import tuning_scenario
+    staircase = p.get("staircase", "table5")
+    if staircase in ("tuning", "screen"):
+        from ..tuning_protocol import SCREEN_LEVELS, TUNING_LEVELS, tuning_scenario
 
-        return tuning_scenario(setup, p["step_s"])
+        return tuning_scenario(setup, p["step_s"], TUNING_LEVELS if staircase == "tuning" else SCREEN_LEVELS)
     return setup.scenario(p["step_s"])
 
 
@@ -163,7 +164,8 @@ def make_controller(p: dict, setup, tuning=None, compiled: bool = False):
         model = StateSpaceModel(replace(setup.preset, eps=p["eps"]))
         settings = pl_settings.with_(Np=p["Np"], Nc=p["Nc"], Q=p["Q"], R=p["R"], Q_terminal=p["Q_terminal"],
                                      tail_tau=p["tail_tau"],
-                                     hold_weight=p["hold_weight"], input_weight=p["input_weight"],
+                                     hold_weight=p["hold_weight"], target_weight=p["target_weight"],
+                                     input_weight=p["input_weight"],
                                      move_l1=p["move_l1"], tol=p["tol"],
                                      weights=p.get("weights", "normalised"), compiled=compiled)
         solver = "ipopt" if name == "EKF-MPC" else "rti"
@@ -195,6 +197,9 @@ def _run_closed_loop(p: dict, setup, tuning, seeds: np.random.SeedSequence) -> d
     m = rec.metrics()
     row = {k: float(v) for k, v in m["average"].items()}
     row["settled_frac"] = float(np.mean([bool(s["settled"]) for s in m["steps"]]))
+    for j, s in enumerate(m["steps"], 1):  # per level too: issue 11's points are per level
+        row[f"input_tv_step{j}"] = float(s["input_tv"])
+        row[f"limit_cycle_pp_step{j}"] = float(s["limit_cycle_pp"])
     row["u_mean"] = float(np.mean(rec.u))
     if "success" in rec.info:
         row["solver_failures"] = int(np.sum(~np.asarray(rec.info["success"], dtype=bool)))
@@ -239,6 +244,9 @@ for _k in (
     Knob("hold_weight", MPC_KNOB_DEFAULTS["hold_weight"], _num(nonneg=True), "method",
          "MPC weight [-] on the held input differing from the one that keeps the temperature still "
          "(0: none; MPCSettings.hold_weight)", _is_mpc),
+    Knob("target_weight", MPC_KNOB_DEFAULTS["target_weight"], _num(nonneg=True), "method",
+         "MPC weight [-] on the held input differing from the steady-state target, the input whose "
+         "steady stiffness is the reference (0: none; MPCSettings.target_weight)", _is_mpc),
     Knob("input_weight", MPC_KNOB_DEFAULTS["input_weight"], _num(nonneg=True), "method",
          "MPC weight [-] on the held input's power above u_min, ((u - u_min)/u_span)^2 "
          "(0: none; MPCSettings.input_weight)", _is_mpc),
@@ -277,8 +285,9 @@ def _is_ff(p):
 
 
 for _k in (
-    Knob("staircase", "table5", _choice("table5", "tuning"), "scenario",
-         "'table5' (the scored staircase) or 'tuning' (sma_lab.tuning_protocol.TUNING_LEVELS)"),
+    Knob("staircase", "table5", _choice("table5", "tuning", "screen"), "scenario",
+         "'table5' (the scored staircase), 'tuning' (sma_lab.tuning_protocol.TUNING_LEVELS) or "
+         "'screen' (its screening round's SCREEN_LEVELS)"),
     Knob("ff_trim_kp", 1.0, _num(nonneg=True), "method", "feedforward: trim PID gain [degC per N/m]", _is_ff),
     Knob("ff_tau_m", 1.0, _num(positive=True), "method", "feedforward: MRAC reference time constant [s]",
          _is_ff),

@@ -1,0 +1,108 @@
+"""The MPC's steady-state target (MPCSettings.target_weight): a small step that needs a large input
+change, from a cold spring below its transformation band, is made instead of kept as an error."""
+
+import numpy as np
+import pytest
+
+from sma_lab import pipeline as pl
+from sma_lab.control.mpc import MPC, TARGET_TOL, MPCSettings, holding_input
+from sma_lab.loop import Scenario, run
+from sma_lab.models.augmented import AugmentedModel
+from sma_lab.models.statespace import StateSpaceModel
+from sma_lab.params import PAPER
+from sma_lab.plants.base import PlantLimits
+from sma_lab.sweep import KINDS, make_controller
+
+LIMITS = PlantLimits(u_max=1.0).with_output_range(80.6, 153.3)
+
+
+def _settings(target_weight: float) -> MPCSettings:
+    return MPCSettings(Np=15, Nc=3, Q=1.0, R=0.05, weights="normalised", Q_terminal=3.0, du_max_frac=1.0,
+                       target_weight=target_weight)
+
+
+def _cold():
+    """The augmented paper model at rest: the spring at ambient, far below its transformation band."""
+    m = AugmentedModel(PAPER, "output", 0.0, "current")
+    return m, m.initial_state()
+
+
+def test_the_target_is_the_least_move_whose_steady_stiffness_is_the_reference():
+    m, x = _cold()
+    pb = MPC(m, _settings(0.1), LIMITS).problem
+    y0 = m.output(x)
+    for y_ref in (y0 + 4.0, y0 + 30.0):
+        u_s = pb.steady_target(x, y_ref)
+        assert m.steady_output(x, u_s) == pytest.approx(y_ref, abs=0.5)  # a grid of 129 inputs
+        assert 0.0 < u_s < 1.0
+    # already there: every input up to the band's start holds the cold stiffness; the least move is
+    # the input that holds the temperature where it is
+    u_s = pb.steady_target(x, y0)
+    assert u_s == pytest.approx(float(holding_input(m, x)), abs=1.0 / 128)
+    # out of reach: as near the top as the saturated envelope lets the stiffness come, the least
+    # input that does
+    u_s = pb.steady_target(x, 1e3)
+    top = max(m.steady_output(x, u) for u in np.linspace(0.0, 1.0, 129))
+    assert m.steady_output(x, u_s) >= top - TARGET_TOL and u_s > 0.9
+
+
+def test_a_cold_spring_makes_a_small_step_with_the_target_and_keeps_it_as_an_error_without():
+    """From rest a 4 N/m step needs the input raised past half the range before the stiffness moves.
+    Without the target the plan's cost sees no gain within its horizon for any small move and the move
+    to the band costs more (R) than the kept error (Q over 1.5 s): the plan stays. With it the plan
+    goes to the target input."""
+    m, x = _cold()
+    y0 = m.output(x)
+    plain = MPC(m, _settings(0.0), LIMITS).solve(x, 0.0, y0 + 4.0)
+    aimed = MPC(m, _settings(0.1), LIMITS).solve(x, 0.0, y0 + 4.0)
+    assert plain.success and aimed.success
+    assert plain.u_plan[-1] < 0.05  # the step is kept as an error
+    u_s = MPC(m, _settings(0.1), LIMITS).problem.steady_target(x, y0 + 4.0)
+    assert aimed.u_plan[-1] == pytest.approx(u_s, abs=0.05)  # the plan ends at the target
+
+
+def test_a_target_needs_the_augmented_models_steady_output_and_a_weight_that_is_a_number():
+    with pytest.raises(ValueError, match="y_ss"):
+        MPC(StateSpaceModel(PAPER), _settings(0.1), LIMITS)
+    with pytest.raises(ValueError, match="target_weight"):
+        _settings(-1.0)
+    with pytest.raises(ValueError, match="target_weight"):
+        _settings(float("nan"))
+
+
+def test_on_the_thick_wire_small_steps_from_cold_are_made_not_kept():
+    """The closed loop on a rig: the thick wire from cold, two 4 N/m steps (paper range 80 -> 84 ->
+    88, the first level below the cold stiffness). Without the target the EKF-MPC waited at the
+    holding input with a 4 N/m error (docs/control_scores.md, "A steady-state target")."""
+    from sma_lab.plants.rig import load_rig_params
+    from sma_lab.tuning_protocol import KIT_RIGS
+
+    setup = pl.rig_setup(load_rig_params(KIT_RIGS / "thick_wire.json"))
+    sc = Scenario(levels=pl.scaled_levels((setup.limits.y_min, setup.limits.y_max), (80.0, 84.0, 88.0)),
+                  step_s=30.0, Ts=setup.preset.thermal.Ts)
+    base = {k: kn.default for k, kn in KINDS["closed_loop"].knobs.items()}
+    err = {}
+    for tw in (0.0, 0.1):
+        c = make_controller({**base, "controller": "EKF-MPC", "R": 0.005, "target_weight": tw}, setup)
+        steps = run(c, pl.reseeded(setup, 101)(), sc).metrics()["steps"]
+        err[tw] = [s["steady_error"] for s in steps]
+    assert err[0.0][0] > 3.0  # kept
+    assert max(err[0.1]) < 0.5  # made, both
+    assert np.isfinite(err[0.1]).all()
+
+
+def test_the_rti_solver_shares_the_target():
+    from sma_lab.control.rti import RTIMPC
+
+    m, x = _cold()
+    y_ref = m.output(x) + 4.0
+    u_end = {}
+    for tw in (0.0, 0.1):
+        rti, u = RTIMPC(m, _settings(tw), LIMITS), 0.0
+        for _ in range(5):  # one SQP iteration a sample: a few samples towards the plan
+            st = rti.solve(x, u, y_ref)
+            assert st.success
+            u = st.u
+        u_end[tw] = st.u_plan[-1]
+    u_s = MPC(m, _settings(0.1), LIMITS).problem.steady_target(x, y_ref)
+    assert u_end[0.0] < 0.5 * u_s < u_end[0.1]  # without the target the plan stays far below it
