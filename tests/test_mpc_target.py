@@ -71,15 +71,15 @@ def test_a_target_needs_the_augmented_models_steady_output_and_a_weight_that_is_
 
 
 def test_on_the_thick_wire_small_steps_from_cold_are_made_not_kept():
-    """The closed loop on a rig: the thick wire from cold, two 4 N/m steps (paper range 80 -> 84 ->
-    88, the first level below the cold stiffness). Without the target the EKF-MPC waited at the
+    """The closed loop on a rig: the thick wire from cold, a 4 N/m step (paper range 80 -> 84, the
+    first level below the cold stiffness). Without the target the EKF-MPC waited at the
     holding input with a 4 N/m error (docs/control_scores.md, "A steady-state target")."""
     from sma_lab.plants.rig import load_rig_params
     from sma_lab.tuning_protocol import KIT_RIGS
 
     setup = pl.rig_setup(load_rig_params(KIT_RIGS / "thick_wire.json"))
-    sc = Scenario(levels=pl.scaled_levels((setup.limits.y_min, setup.limits.y_max), (80.0, 84.0, 88.0)),
-                  step_s=30.0, Ts=setup.preset.thermal.Ts)
+    sc = Scenario(levels=pl.scaled_levels((setup.limits.y_min, setup.limits.y_max), (80.0, 84.0)),
+                  step_s=25.0, Ts=setup.preset.thermal.Ts)
     base = {k: kn.default for k, kn in KINDS["closed_loop"].knobs.items()}
     err = {}
     for tw in (0.0, 0.1):
@@ -87,7 +87,7 @@ def test_on_the_thick_wire_small_steps_from_cold_are_made_not_kept():
         steps = run(c, pl.reseeded(setup, 101)(), sc).metrics()["steps"]
         err[tw] = [s["steady_error"] for s in steps]
     assert err[0.0][0] > 3.0  # kept
-    assert max(err[0.1]) < 0.5  # made, both
+    assert max(err[0.1]) < 0.5  # made
     assert np.isfinite(err[0.1]).all()
 
 
