@@ -473,13 +473,8 @@ def confirm(controller: str, tried: list, fixed: dict, seeds, score, run_kwargs:
     int
         The index in tried of the structure with the lowest score_all.
     """
-    from .sweep import tuning_table
-
     for t in tried:
-        space = {k: [v] for k, v in t["chosen"].items() if k not in t["structure"]}
-        tab = tuning_table(controller, space, {**fixed, **t["structure"]}, list(CONFIRM_SEEDS), score=score,
-                           **run_kwargs)
-        row = tab.iloc[0]
+        row = _run_chosen(controller, t, fixed, CONFIRM_SEEDS, run_kwargs, score).iloc[0]
         n = int(row["n"])
         t["confirm_score"] = _num(row["score_mean"]) if n else None
         t["score_all"] = (t["score"] if not n else
@@ -512,13 +507,8 @@ def screen(controller: str, candidates: list, fixed: dict, seeds, run_kwargs: di
     """
     import numpy as np
 
-    from .sweep import tuning_table
-
     for t in candidates:
-        space = {k: [v] for k, v in t["chosen"].items() if k not in t["structure"]}
-        tab = tuning_table(controller, space, {**fixed, **t["structure"], "staircase": "screen"}, list(seeds),
-                           **run_kwargs)
-        pts = tab.attrs["points"]
+        pts = _run_chosen(controller, t, {**fixed, "staircase": "screen"}, seeds, run_kwargs).attrs["points"]
         ok = pts[pts["status"] == "ok"] if "status" in pts else pts.iloc[:0]
         steps = range(1, len(SCREEN_LEVELS))  # the runs' per-level columns (sweep: closed_loop)
         lc = ok[[f"limit_cycle_pp_step{j}" for j in steps]].to_numpy(float) if len(ok) else None
@@ -529,9 +519,19 @@ def screen(controller: str, candidates: list, fixed: dict, seeds, run_kwargs: di
                        "input_tv_levels": None if tv is None else [_num(v) for v in tv.mean(axis=0)],
                        "rmse_mean": None if lc is None else _num(ok["rmse"].mean())}
         h = t["screen"]
+        tv_sum = None if h["input_tv_levels"] is None else sum(v or 0.0 for v in h["input_tv_levels"])
         log(f"  {controller} {t['structure'] or ''}: screening round, worst limit cycle {h['lc_worst']} N/m "
-            f"({h['levels_over']} seed-levels over {LC_LIMIT:g}), input variation per level "
-            f"{h['input_tv_levels']}")
+            f"({h['levels_over']} seed-levels over {LC_LIMIT:g}), input variation over the scan {tv_sum}")
+
+
+def _run_chosen(controller: str, t: dict, fixed: dict, seeds, run_kwargs: dict, score=None):
+    """A candidate's chosen point ({"structure", "chosen"}) on seeds: sma_lab.sweep.tuning_table's
+    one-row table (the structure's knobs fixed, the searched ones a one-value space)."""
+    from .sweep import tuning_table
+
+    space = {k: [v] for k, v in t["chosen"].items() if k not in t["structure"]}
+    return tuning_table(controller, space, {**fixed, **t["structure"]}, list(seeds), score=score,
+                        **run_kwargs)
 
 
 def passes(candidate: dict, tv_ref=None) -> bool:

@@ -475,7 +475,8 @@ class MPCProblem:
         if s.input_weight > 0:
             res.append(r_in * (u_cum[Nc - 1] - s.u_min))
         self._y_ss_grid, self._model = None, model
-        if s.target_weight > 0:
+        self.has_target = s.target_weight > 0  # p's u_target is steady_target's (else 0, unused)
+        if self.has_target:
             if getattr(cm, "y_ss", None) is None:
                 raise ValueError("MPCSettings.target_weight > 0 needs a model with casadi().y_ss (the "
                                  "offset-free EKF-MPC's AugmentedModel)")
@@ -584,7 +585,7 @@ class MPCProblem:
         """(z0, shifted): the candidate of lowest cost, and whether it is the shifted plan."""
         if not self.start_candidates:
             return np.asarray(z_shift, dtype=float), True
-        cands = self.candidates(z_shift, float(p[-3]), float(p[-1]) if self._y_ss_grid is not None else None)
+        cands = self.candidates(z_shift, float(p[-3]), float(p[-1]) if self.has_target else None)
         if self._cost_many is None:  # every candidate's cost in one compiled call
             self._cost_many = NumericFunction(self.machine(self.cost_fn.map(len(cands))))
         costs = self._cost_many(np.column_stack(cands), p).ravel()
@@ -637,7 +638,7 @@ class MPCBase:
         # np.concatenate, not np.r_: np.r_ parses its index each call (~10 us a step here)
         y_ref = check_number("y_ref", y_ref)
         pb = self.problem
-        u_target = pb.steady_target(x_hat, y_ref) if pb._y_ss_grid is not None else 0.0
+        u_target = pb.steady_target(x_hat, y_ref) if pb.has_target else 0.0
         return np.concatenate((x_hat, (check_number("u_prev", u_prev), y_ref, u_target)))
 
     def _shifted(self):
