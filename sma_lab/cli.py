@@ -212,8 +212,8 @@ def _cmd_tune(args) -> int:
     for flag, price in (("--tv-cost", args.tv_cost), ("--lc-cost", args.lc_cost)):  # the objective's prices
         if price is not None:
             regenerate += f" {flag} {check_number(flag, price, nonneg=True):g}"
-    if args.screen:
-        regenerate += " --screen"
+    if not args.screen:
+        regenerate += " --no-screen"
     doc = tune(name, params, out=out, workers=args.workers, quick=args.quick, controllers=only,
                command=command, regenerate=regenerate, cache=args.cache, tv_cost=args.tv_cost,
                lc_cost=args.lc_cost, screen_round=args.screen)
@@ -455,11 +455,12 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--lc-cost", type=float, default=None,
                     help="the objective's price of limit cycles [N/m per N/m of mean step limit-cycle "
                          f"amplitude] (default: the protocol's LC_COST, {LC_COST:g})")
-    tu.add_argument("--screen", action="store_true",
-                    help="a screening round: every candidate (each EKF-MPC structure's chosen point) run on "
-                         "a scan of the range in 4 N/m steps (SCREEN_LEVELS); the best one whose limit "
-                         "cycle stays within LC_LIMIT on every level and whose input variation over the "
-                         "scan within TV_RATIO_LIMIT x the PI's is kept")
+    tu.add_argument("--screen", action=argparse.BooleanOptionalAction, default=True,
+                    help="the screening round (default on; --no-screen: without it): every candidate "
+                         "(each EKF-MPC structure's chosen point) run on a scan of the range in 4 N/m "
+                         "steps (SCREEN_LEVELS); the best one whose limit cycle stays within LC_LIMIT on "
+                         "every level and whose input variation over the scan within TV_RATIO_LIMIT x "
+                         "the PI's is kept")
     tu.add_argument("--cache", default=None,
                     help="folder keeping every tuning run's points (a rerun of the same code computes "
                          "only the missing ones)")

@@ -14,7 +14,7 @@ What `sma-lab tune` runs and what sma_lab.pipeline and `sma-lab reproduce` read 
 - **Objective**, the same for every controller (sma_lab.sweep.tv_score): mean step RMSE [N/m]
   + ``TV_COST`` x mean step input total variation / u_max (+ ``LC_COST`` x mean step limit-cycle
   amplitude [N/m], sma_lab.metrics.limit_cycle_pp; 0 in the protocol). TV_COST = 0.01 N/m per
-  input range: the rig's chattering EKF-MPC of issue 11 (total variation 111 A^2 per step) pays
+  input range: the rig's chattering first EKF-MPC (total variation 111 A^2 per step) pays
   1.1 N/m, a PI's 22 A^2 pays 0.22 N/m; smooth inputs win where the RMSE is within a few tenths.
   Both prices are options of `sma-lab tune` (--tv-cost, --lc-cost). TV_COST 0.3 with LC_COST 1
   (a hunt costs its own amplitude) was run on the three rigs: the input variation came within
@@ -23,22 +23,23 @@ What `sma-lab tune` runs and what sma_lab.pipeline and `sma-lab reproduce` read 
   150 -> 120 and on the first, 10 N/m step) and on their tuning staircase hardly at all (0.05-0.15
   N/m mean): a hunt is an event of one seed-level in ten or twenty, mostly on or just after a
   10 N/m step, which the tuning staircase has not (docs/control_scores.md, "Pricing the limit cycle").
-- **Screening round** (``--screen``, ``screen``, ``passes``, ``pick``; off in the stored
-  tunings): every candidate (each EKF-MPC structure's chosen point, the PI's and the feedforward's)
-  run on ``SCREEN_LEVELS`` (the range scanned up and down in 4 N/m steps) on ``SCREEN_SEEDS``; the
-  best one whose limit cycle stays within ``LC_LIMIT`` on every seed-level and whose input variation
-  over the scan within ``TV_RATIO_LIMIT`` x the PI's is kept (all are candidates if none passes).
+- **Screening round** (``screen``, ``passes``, ``pick``; on by default and in the stored
+  tunings, ``--no-screen`` leaves it out): every candidate (each EKF-MPC structure's chosen
+  point, the PI's and the feedforward's) run on ``SCREEN_LEVELS`` (the range scanned up and down
+  in 4 N/m steps) on ``SCREEN_SEEDS``; the best one whose limit cycle stays within ``LC_LIMIT`` on
+  every seed-level and whose input variation over the scan within ``TV_RATIO_LIMIT`` x the PI's is
+  kept (all are candidates if none passes).
 - **Search spaces** (``SPACES``, the one place they are defined): each knob an ``Axis``, a
   geometric grid around a start (the PI's start is the Ziegler-Nichols PI rule, ZN_RULES["pi"],
   on the plant's relay experiment). Coarse grid (the product of the axes), then, while the best
   point lies on the edge of what was tried along an axis (and not on a hard bound), two more
   values beyond it along that axis (each extension reported), then a refinement: the
   geometric midpoints on either side of the best along every axis. The EKF-MPC's structures
-  (``MPC_STRUCTURES``: its cost without and with the tail after the horizon, the control horizon
-  Nc = 3 or the paper's 5, the hold term, a heavy weight on the steady error) are each searched
+  (``MPC_STRUCTURES``: its cost with the steady-state target, without and with the tail after
+  the horizon, the tail with the control horizon Nc = 3 or the paper's 5) are each searched
   so; each one's chosen point is then run on four more seeds (``CONFIRM_SEEDS``, ``confirm``) and
-  the structure with the lowest mean score over all eight kept (each one's search and
-  confirmation stored under "structures").
+  screened, and the structure with the lowest mean score over all eight seeds among those that
+  pass the screen kept (each one's search, confirmation and screen stored under "structures").
 - **Runs** go through sma_lab.sweep.tuning_table (a dask LocalCluster with --workers N, or serial;
   common random numbers across settings).
 - **Stored** as strict JSON in sma_lab/data/tuning/<plant>.json with the command that
@@ -62,20 +63,20 @@ TUNING_SEEDS = (101, 102, 103, 104)  # sweep seeds of the tuning runs (Table 5 i
 # minimum of several searches on four noisy seeds is biased towards whichever got lucky seeds: the
 # structures' scores differ by less than their intervals (docs/control_scores.md).
 CONFIRM_SEEDS = (105, 106, 107, 108)
-# The screening round (`sma-lab tune --screen`, off in the stored tunings): every candidate (each
+# The screening round (`sma-lab tune`, on by default and in the stored tunings): every candidate (each
 # EKF-MPC structure's chosen point; the PI's and the feedforward's one) run on a scan of the range,
 # 80 -> 152 N/m and back in 4 N/m steps (paper range, 40 s levels), on two seeds. A candidate passes
 # if its limit cycle stays within LC_LIMIT on every seed-level and its input variation over the scan
-# within TV_RATIO_LIMIT x the PI's there: issue 11's limit-cycle point at every level of the range
+# within TV_RATIO_LIMIT x the PI's there: the limit-cycle goal at every level of the range
 # rather than at Table 5's five, and its input-variation point over the whole scan. The best-scoring
 # candidate that passes is kept (all are candidates if none does). Small steps are where the
-# EKF-MPCs without the steady-state target hunted (9-26 of 36 levels), and a staircase stepping like
+# EKF-MPCs without the steady-state target hunted (1-26 of 36 levels), and a staircase stepping like
 # Table 5 at levels 2-4 N/m off its own missed the thick wire's hunt at 90 N/m, which it shows on
 # every seed (docs/control_scores.md, "A steady-state target").
 SCREEN_LEVELS = tuple(80.0 + 4.0 * i for i in range(19)) + tuple(148.0 - 4.0 * i for i in range(18))  # [N/m]
 SCREEN_SEEDS = TUNING_SEEDS[:2]  # a hunt on a small step is a property of the level, seen on most seeds
-LC_LIMIT = 1.0  # [N/m] peak-to-peak on every level (issue 11)
-TV_RATIO_LIMIT = 1.5  # [-] input total variation over the scan against the PI's (issue 11: 1.5 per level)
+LC_LIMIT = 1.0  # [N/m] peak-to-peak on every level (the comparison's goal)
+TV_RATIO_LIMIT = 1.5  # [-] input total variation over the scan against the PI's (the goal: 1.5 per level)
 TV_COST = 0.01  # [N/m] per input range u_max of mean step input total variation
 LC_COST = 0.0  # [N/m] per N/m of mean step limit-cycle amplitude (peak-to-peak)
 MAX_EXTEND = 3  # rounds of edge extension per controller
@@ -166,7 +167,7 @@ def pi_start(setup) -> dict:
 MPC_AXES = (
     {"R": (math.sqrt(10.0), 1, 2)},
 )
-# The hold term's weight in the structures that have it (MPCSettings.hold_weight, normalised like R).
+# The hold term's weight (MPCSettings.hold_weight, normalised like R; a structure until 12-24, below).
 # A tie-breaker must not outweigh an error the loop should correct: crossing a dead zone can take half
 # the input range held, and that must cost less than a 0.3 N/m error (the steady-error goal) over the
 # horizon, Q Np (0.3 / y_span)^2 = 15 (0.3 / 74)^2 = 2.5e-4: hold_weight x (1/2)^2 <= 2.5e-4, so
@@ -177,24 +178,32 @@ MPC_AXES = (
 # 1e-2 with Nc = 5 on the default rig by 0.013 N/m, and on Table 5 that traded the steady-error and
 # input-variation points for the limit cycles (docs/control_scores.md, "Heavier hold terms").
 HOLD_WEIGHT = 1e-3
-# The EKF-MPC's structures, each searched over MPC_AXES, the best after the confirmation round
-# kept: the cost without and with its tail after the horizon (MPCSettings.tail_tau, in thermal
-# time constants; 3 covers 95 % of the transient), with the pipeline's control horizon Nc = 3
-# and with the paper's Nc = 5. The tail prices how long the held input takes to reach the
-# reference, which a 1.5 s horizon cannot see from below a transformation band, but it prices it
-# with the model's long-run prediction, so it helps where that prediction is good and can hurt
-# where it is not; five moves shape a step more finely than three, at a slower solve
-# (docs/control_scores.md). A choice per plant, made by the same search and confirmation round
-# (confirm) for every plant.
-# The last two weigh the steady output's error heavily (MPCSettings.Q_terminal 300 with the tail,
-# 3000 without, against the pipeline's 3): the samples of a steady error the plan pays for, so that a
-# small error inside a dead zone is worth the move across it, as a PI's integrator finds it is
-# (docs/control_scores.md, "The steady-state weight").
-MPC_STRUCTURES = ({"tail_tau": 0.0}, {"tail_tau": 3.0},
-                  {"tail_tau": 0.0, "Nc": 5}, {"tail_tau": 3.0, "Nc": 5},
-                  {"tail_tau": 0.0, "hold_weight": HOLD_WEIGHT},
-                  {"tail_tau": 0.0, "Nc": 5, "hold_weight": HOLD_WEIGHT},
-                  {"tail_tau": 3.0, "Q_terminal": 300.0}, {"tail_tau": 0.0, "Q_terminal": 3000.0})
+# The target's weight in the structures (MPCSettings.target_weight, normalised like R). Set, not
+# tuned, on the thick wire's first levels from a cold spring (seed 101, before any scoring): at 0.1
+# a 4 N/m step from cold is made within its level, and on the scan of the range (SCREEN_LEVELS) no
+# level of the default rig or of the thick wire hunts (docs/control_scores.md, "A steady-state
+# target"). It is a pull towards where the input must end, so it only needs to outweigh a
+# finite horizon's kept error; R, searched, sets how fast the plan goes there.
+TARGET_WEIGHT = 0.1
+# The EKF-MPC's structures, each searched over MPC_AXES, screened (screen), the best after the
+# confirmation round and the screen kept: the cost with the steady-state target, without and with
+# its tail after the horizon (MPCSettings.tail_tau, in thermal time constants; 3 covers 95 % of the
+# transient), the tail with the pipeline's control horizon Nc = 3 and with the paper's Nc = 5. The
+# tail prices how long the held input takes to reach the reference, which a 1.5 s horizon cannot
+# see from below a transformation band, with the model's long-run prediction, so it helps where
+# that prediction is good and can hurt where it is not (the slow sensor needed it with the target,
+# 1.07x its PI on Table 5 where the target alone was 1.37x); five moves shape a step more finely
+# than three, at a slower solve. A choice per plant, made by the same search, confirmation and
+# screen for every plant.
+# The structures without the target were tried by the protocol until 12-24 (the tail or not, Nc 3
+# or 5, the hold term, a heavy steady-state weight Q_terminal 300 or 3000: eight): on the scan
+# every one hunted on 1 to 26 of its 36 levels at its chosen point, where no PI did, because a
+# small step that needs a large input change cost more to make than to keep; the hold term and the
+# steady-state weight were two earlier answers to that cause, the target answers it where it
+# arises (docs/control_scores.md, "A steady-state target").
+MPC_STRUCTURES = ({"tail_tau": 0.0, "target_weight": TARGET_WEIGHT},
+                  {"tail_tau": 3.0, "target_weight": TARGET_WEIGHT},
+                  {"tail_tau": 3.0, "Nc": 5, "target_weight": TARGET_WEIGHT})
 # Not a structure: the power term (MPCSettings.input_weight). Searched as two more structures on
 # 12-23 it was kept for paper mode and the slow sensor, and on the slow sensor's Table 5 it left a
 # ~1 N/m steady error (0.98-1.06): a cost on the input moves the loop's steady state off the reference
@@ -520,8 +529,12 @@ def screen(controller: str, candidates: list, fixed: dict, seeds, run_kwargs: di
                        "rmse_mean": None if lc is None else _num(ok["rmse"].mean())}
         h = t["screen"]
         tv_sum = None if h["input_tv_levels"] is None else sum(v or 0.0 for v in h["input_tv_levels"])
-        log(f"  {controller} {t['structure'] or ''}: screening round, worst limit cycle {h['lc_worst']} N/m "
-            f"({h['levels_over']} seed-levels over {LC_LIMIT:g}), input variation over the scan {tv_sum}")
+        if h["lc_worst"] is None:
+            log(f"  {controller} {t['structure'] or ''}: screening round, no run completed")
+            continue
+        log(f"  {controller} {t['structure'] or ''}: screening round, worst limit cycle {h['lc_worst']:.3g} "
+            f"N/m ({h['levels_over']} seed-levels over {LC_LIMIT:g}), input variation over the scan "
+            f"{tv_sum:.4g}")
 
 
 def _run_chosen(controller: str, t: dict, fixed: dict, seeds, run_kwargs: dict, score=None):
@@ -592,7 +605,7 @@ def pick(candidates: list, screened: bool = False, tv_ref=None) -> int:
 def tune(plant: str = "paper", params=None, out=None, workers: int | None = None, quick: bool = False,
          controllers=CONTROLLERS, keep_others: bool = True, command: str | None = None,
          regenerate: str | None = None, cache=None, tv_cost: float | None = None,
-         lc_cost: float | None = None, screen_round: bool = False, log=print) -> dict:
+         lc_cost: float | None = None, screen_round: bool = True, log=print) -> dict:
     """Tune every controller on one plant by the protocol and store the result.
 
     Parameters
@@ -627,7 +640,7 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
         (default LC_COST, the protocol's; recorded under "objective").
     screen_round : bool
         Run the screening round (screen on SCREEN_SEEDS, pick; recorded under "screen" in the
-        document and in each candidate).
+        document and in each candidate; default on, as in the stored tunings).
     log : callable
         Progress lines.
 
@@ -704,13 +717,15 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
             res["wall_s"] = round(time.perf_counter() - tc, 1)
             res["versions"] = sweep.versions()
             log(f"  {c}: chosen {res['chosen']} score {res['score']:.4g} ({res['wall_s']} s)")
-            res["command"] = command or f"sma-lab tune --plant {plant}" + (" --quick" if quick else "")
+            res["command"] = command or f"sma-lab tune --plant {plant}" + (" --quick" if quick else "") \
+                + ("" if screen_round else " --no-screen")
             results[c] = res
     finally:
         if client is not None:
             sweep.stop_cluster(client)
     doc = {"plant": plant, "rig_params": None if params is None else _params_dict(params),
-           "command": regenerate or f"sma-lab tune --plant {plant}" + (" --quick" if quick else ""),
+           "command": regenerate or f"sma-lab tune --plant {plant}" + (" --quick" if quick else "")
+           + ("" if screen_round else " --no-screen"),
            "quick": bool(quick),
            "staircase": {"levels_paper_range": list(TUNING_LEVELS),
                          "levels": list(tuning_scenario(setup, step_s).levels), "step_s": step_s,

@@ -186,6 +186,8 @@ def test_control_panel_reruns_when_a_widget_moves():
     assert "needs a disturbance model" in panel.data["error"] and "records" not in panel.data
     panel.controls["disturbance"].value = "output"
     assert panel.data["settings"].tail_tau == 3.0 and "EKF-MPC" in panel.data["records"]
+    panel.controls["target_weight"].value = 0.1  # the steady-state target: a knob of the plan's cost
+    assert panel.data["settings"].target_weight == 0.1 and "EKF-MPC" in panel.data["records"]
     with pytest.raises(ValueError, match="plant"):
         tracking_data(plant="lab")
     # Nc > Np is refused visibly (a message in the data and the figure), not clipped

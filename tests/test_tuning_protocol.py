@@ -201,11 +201,10 @@ def test_stored_tunings_hold_their_command_grid_and_an_interior_choice(path):
     # made by the protocol as it is: its level length and its seeds
     assert doc["staircase"]["step_s"] == tp.TUNING_STEP_S and doc["seeds"] == list(tp.TUNING_SEEDS)
     assert tp._prices(doc) == (tp.TV_COST, tp.LC_COST) and doc["versions"]
-    if doc.get("screen"):
-        assert doc["screen"]["levels_paper_range"] == list(tp.SCREEN_LEVELS)
-        assert doc["screen"]["seeds"] == list(tp.SCREEN_SEEDS)
-        limits = (doc["screen"]["lc_limit"], doc["screen"]["tv_ratio_limit"])
-        assert limits == (tp.LC_LIMIT, tp.TV_RATIO_LIMIT)
+    assert doc["screen"], "the stored tunings are made with the screening round"
+    assert doc["screen"]["levels_paper_range"] == list(tp.SCREEN_LEVELS)
+    assert doc["screen"]["seeds"] == list(tp.SCREEN_SEEDS)
+    assert (doc["screen"]["lc_limit"], doc["screen"]["tv_ratio_limit"]) == (tp.LC_LIMIT, tp.TV_RATIO_LIMIT)
     assert set(doc["controllers"]) <= set(tp.CONTROLLERS) and "PID" in doc["controllers"]
     for name, r in doc["controllers"].items():
         assert r["command"].startswith("sma-lab tune")
@@ -224,7 +223,7 @@ def test_stored_tunings_hold_their_command_grid_and_an_interior_choice(path):
                 assert st["score_all"] == pytest.approx(mean)
             # screened: the best that passed is kept, the best of all only if none did
             tv_ref = doc["controllers"]["PID"].get("screen", {}).get("input_tv_levels")
-            best = r["structures"][tp.pick(r["structures"], bool(doc.get("screen")), tv_ref)]
+            best = r["structures"][tp.pick(r["structures"], True, tv_ref)]
             assert best["chosen"] == r["chosen"] and best["score"] == pytest.approx(r["score"])
             assert all(st["on_edge"] == [] for st in r["structures"])
     assert tp.load_stored(path.stem)["path"].endswith(f"data/tuning/{path.name}")
@@ -460,16 +459,20 @@ def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, 
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
     assert doc["objective"]["lc_cost"] == 1.0 and doc["command"].endswith("--quick --lc-cost 1")
     assert list(doc["controllers"]) == ["Feedforward"]  # the PID of another objective is not kept
-    assert main(["tune", "--quick", "--only", "PID", "--tv-cost", "0.3", "--lc-cost", "1"]) == 0
+    args = ["tune", "--quick", "--only", "PID", "--tv-cost", "0.3", "--lc-cost", "1"]
+    assert main(args + ["--no-screen"]) == 0
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
-    assert doc["objective"]["tv_cost"] == 0.3 and doc["command"].endswith("--quick --tv-cost 0.3 --lc-cost 1")
+    assert doc["objective"]["tv_cost"] == 0.3
+    assert doc["command"].endswith("--quick --tv-cost 0.3 --lc-cost 1 --no-screen")
     assert list(doc["controllers"]) == ["PID"]
     assert doc["screen"] is None and "screen" not in doc["controllers"]["PID"]
-    # the screening round: the chosen point run on the screening staircase, recorded with the staircase
-    assert main(["tune", "--quick", "--only", "PID", "--tv-cost", "0.3", "--lc-cost", "1", "--screen"]) == 0
+    # the screening round (the default): the chosen point run on the screening staircase, recorded
+    # with the staircase
+    capsys.readouterr()
+    assert main(args) == 0
     assert "screening round's worst limit cycle" in capsys.readouterr().out
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
-    assert doc["command"].endswith("--lc-cost 1 --screen")
+    assert doc["command"].endswith("--lc-cost 1")
     hr = doc["screen"]
     assert hr["levels_paper_range"] == list(tp.SCREEN_LEVELS) and hr["seeds"] == list(tp.SCREEN_SEEDS[:1])
     assert hr["lc_limit"] == tp.LC_LIMIT and hr["step_s"] == 10.0
@@ -477,7 +480,8 @@ def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, 
     assert h["n"] == 1 and h["lc_worst"] >= 0 and h["rmse_mean"] > 0 and h["tv_reference"] is None
     assert len(h["input_tv_levels"]) == len(tp.SCREEN_LEVELS) - 1 and h["passed"] == (h["lc_worst"] <= 1.0)
     # a document of the other kind of round is not merged into
-    assert main(["tune", "--quick", "--only", "Feedforward", "--tv-cost", "0.3", "--lc-cost", "1"]) == 0
+    assert main(["tune", "--quick", "--only", "Feedforward", "--tv-cost", "0.3", "--lc-cost", "1",
+                 "--no-screen"]) == 0
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
     assert list(doc["controllers"]) == ["Feedforward"]
 

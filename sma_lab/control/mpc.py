@@ -738,7 +738,11 @@ def build_ipopt(problem: MPCProblem, s: MPCSettings, warm: bool = True):
     """
     ca = problem.ca
     nlp = {"x": problem.z, "p": problem.p, "f": problem.cost, "g": problem.g}
-    ipopt = {"print_level": 0, "sb": "yes", "max_iter": s.max_iter, "tol": s.tol}
+    # MUMPS without its permuting and scaling pass: the KKT matrix of this small, banded NLP is
+    # well scaled already (weights normalised by the output and input ranges), and on a
+    # warm-started solve of one or two iterations that pass was a large share of the time.
+    ipopt = {"print_level": 0, "sb": "yes", "max_iter": s.max_iter, "tol": s.tol,
+             "mumps_permuting_scaling": 0, "mumps_scaling": 0}
     if warm:
         ipopt.update({"warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                       "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-3, "mu_strategy": "adaptive"})

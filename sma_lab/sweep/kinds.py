@@ -197,7 +197,7 @@ def _run_closed_loop(p: dict, setup, tuning, seeds: np.random.SeedSequence) -> d
     m = rec.metrics()
     row = {k: float(v) for k, v in m["average"].items()}
     row["settled_frac"] = float(np.mean([bool(s["settled"]) for s in m["steps"]]))
-    for j, s in enumerate(m["steps"], 1):  # per level too: issue 11's points are per level
+    for j, s in enumerate(m["steps"], 1):  # per level too: the comparison's goals are per level
         row[f"input_tv_step{j}"] = float(s["input_tv"])
         row[f"limit_cycle_pp_step{j}"] = float(s["limit_cycle_pp"])
     row["u_mean"] = float(np.mean(rec.u))

@@ -88,7 +88,8 @@ def panel_pi(plant: str, seed: int = 0):
 
 def tracking_data(Np: int = 15, Nc: int = 3, Q: float = 1.0, R: float = 0.05, disturbance: str = "output",
                   q_d: float = 0.2, plant: str = "paper", step_s: float = 8.0, seed: int = 0,
-                  solver: str = "rti", with_pid: bool = True, tail_tau: float = 0.0) -> dict:
+                  solver: str = "rti", with_pid: bool = True, tail_tau: float = 0.0,
+                  target_weight: float = 0.0) -> dict:
     """EKF-MPC (and the ZN-PI) on a short staircase 80 -> 110 -> 140 -> 100 N/m (scaled into the
     plant's identified range).
 
@@ -116,6 +117,10 @@ def tracking_data(Np: int = 15, Nc: int = 3, Q: float = 1.0, R: float = 0.05, di
     tail_tau : float
         The cost's tail after the horizon [thermal time constants] (0: none;
         sma_lab.control.mpc.MPCSettings.tail_tau).
+    target_weight : float
+        The steady-state target's weight, normalised like R [-] (0: none;
+        sma_lab.control.mpc.MPCSettings.target_weight; the tuning protocol's structures use
+        sma_lab.tuning_protocol.TARGET_WEIGHT).
 
     Returns
     -------
@@ -128,7 +133,7 @@ def tracking_data(Np: int = 15, Nc: int = 3, Q: float = 1.0, R: float = 0.05, di
     try:
         # the pipeline's settings (terminal term, increment bounds) with the panel's knobs
         settings = pl.MPC_SETTINGS.with_(Np=int(Np), Nc=int(Nc), Q=float(Q), R=float(R),
-                                         tail_tau=float(tail_tau))
+                                         tail_tau=float(tail_tau), target_weight=float(target_weight))
     except ValueError as exc:
         return {"error": str(exc), "plant": plant}
     setup = panel_setup(plant, seed)
@@ -173,8 +178,8 @@ def draw_tracking(fig, d: dict) -> None:
 
 
 def control_panel(**initial) -> Panel:
-    """Widgets: Np, Nc, normalised Q and R (log sliders), the cost's tail, disturbance model and its
-    noise, plant.
+    """Widgets: Np, Nc, normalised Q and R (log sliders), the cost's tail, the steady-state target's
+    weight, disturbance model and its noise, plant.
 
     Parameters
     ----------
@@ -188,8 +193,8 @@ def control_panel(**initial) -> Panel:
     """
     import ipywidgets as w
 
-    v = {"Np": 15, "Nc": 3, "Q": 1.0, "R": 0.05, "tail_tau": 0.0, "disturbance": "output", "q_d": 0.2,
-         "plant": "paper", **initial}
+    v = {"Np": 15, "Nc": 3, "Q": 1.0, "R": 0.05, "tail_tau": 0.0, "target_weight": 0.0,
+         "disturbance": "output", "q_d": 0.2, "plant": "paper", **initial}
     controls = {
         "Np": w.IntSlider(value=v["Np"], min=2, max=30, description="Np", continuous_update=False),
         "Nc": w.IntSlider(value=v["Nc"], min=1, max=15, description="Nc", continuous_update=False),
@@ -197,6 +202,8 @@ def control_panel(**initial) -> Panel:
         "R": w.FloatLogSlider(value=v["R"], min=-4, max=1, description="R (norm.)", continuous_update=False),
         "tail_tau": w.FloatSlider(value=v["tail_tau"], min=0.0, max=6.0, step=0.5, description="tail [tau]",
                                   continuous_update=False),
+        "target_weight": w.FloatSlider(value=v["target_weight"], min=0.0, max=1.0, step=0.05,
+                                       description="target w.", continuous_update=False),
         "disturbance": w.Dropdown(options=list(DISTURBANCE_CHOICES), value=v["disturbance"],
                                   description="disturbance"),
         "q_d": w.FloatLogSlider(value=v["q_d"], min=-3, max=0.5, description="q_d [N/m]",
