@@ -92,9 +92,10 @@ class MPCSettings:
         must cross a dead zone, and the plan keeps it (paper mode, noise-free: 150.2 N/m held at
         150 with the spring 10 degC hotter than the PI's, so the next cooling step started late);
         at 300-3000, about the samples a Table 5 level lasts, it does not (noise-free, the EKF-MPC
-        then comes within 0.07 N/m of the Oracle at 300, 0.01 at 3000). The tuning protocol tries
-        both as structures (sma_lab.tuning_protocol.MPC_STRUCTURES; docs/control_scores.md, "The
-        steady-state weight").
+        then comes within 0.07 N/m of the Oracle at 300, 0.01 at 3000). The tuning protocol tried
+        both as structures until the steady-state target (target_weight) answered the same cause
+        on every plant; its structures keep the pipeline's 3 (sma_lab.tuning_protocol.MPC_STRUCTURES;
+        docs/control_scores.md, "The steady-state weight" and "A steady-state target").
     tail_tau : float
         Length of the cost's tail beyond the horizon [thermal time constants of the model,
         tau = Ts / (1 - a_c)] (default 0: no tail). The tracking error of the transient that the
