@@ -191,8 +191,8 @@ TARGET_WEIGHT = 0.1
 # transient), the tail with the pipeline's control horizon Nc = 3 and with the paper's Nc = 5. The
 # tail prices how long the held input takes to reach the reference, which a 1.5 s horizon cannot
 # see from below a transformation band, with the model's long-run prediction, so it helps where
-# that prediction is good and can hurt where it is not (the slow sensor needed it with the target,
-# 1.07x its PI on Table 5 where the target alone was 1.37x); five moves shape a step more finely
+# that prediction is good and can hurt where it is not (the protocol keeps it for paper mode and
+# the slow sensor, not for the default rig and the thick wire); five moves shape a step more finely
 # than three, at a slower solve. A choice per plant, made by the same search, confirmation and
 # screen for every plant.
 # The structures without the target were tried by the protocol until 12-24 (the tail or not, Nc 3

@@ -106,3 +106,22 @@ def test_the_rti_solver_shares_the_target():
         u_end[tw] = st.u_plan[-1]
     u_s = MPC(m, _settings(0.1), LIMITS).problem.steady_target(x, y_ref)
     assert u_end[0.0] < 0.5 * u_s < u_end[0.1]  # without the target the plan stays far below it
+
+
+def test_a_solver_built_from_the_problem_alone_takes_its_parameters():
+    """MPCProblem.parameters, what every caller of a bare solver passes (the benchmark's naive loop):
+    the target's u_target as the last entry, 0 without a target weight; a solve that succeeds."""
+    from sma_lab.control.mpc import build_ipopt
+
+    m, x = _cold()
+    y_ref = m.output(x) + 4.0
+    for tw in (0.0, 0.1):
+        mpc = MPC(m, _settings(tw), LIMITS)
+        pb, s = mpc.problem, mpc.settings
+        p = pb.parameters(x, 0.0, y_ref)
+        assert p.shape == (m.nx + 3,)
+        assert p[-1] == (pb.steady_target(x, y_ref) if tw else 0.0)
+        solver = build_ipopt(pb, s, warm=False)
+        sol = solver(x0=np.zeros(pb.nz), p=p, lbx=pb.lbx, ubx=pb.ubx, lbg=pb.lbg, ubg=pb.ubg)
+        assert solver.stats()["success"]
+        assert np.isfinite(np.asarray(sol["x"])).all()

@@ -240,7 +240,7 @@ def run(quick: bool = False) -> dict:
     n_rebuild = 40 if quick else 150
     def rebuild(x, u_prev, r):  # the naive loop: build the NLP and its solver, solve cold
         pb = MPCProblem(model, s)
-        sol = build_ipopt(pb, s, warm=False)(x0=np.zeros(pb.nz), p=np.r_[x, u_prev, r], lbx=pb.lbx,
+        sol = build_ipopt(pb, s, warm=False)(x0=np.zeros(pb.nz), p=pb.parameters(x, u_prev, r), lbx=pb.lbx,
                                              ubx=pb.ubx, lbg=pb.lbg, ubg=pb.ubg)
         return float(np.clip(u_prev + float(sol["x"][0]), s.u_min, s.u_max))
 

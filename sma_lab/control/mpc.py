@@ -549,6 +549,27 @@ class MPCProblem:
             out.append(np.array(du))
         return out
 
+    def parameters(self, x_hat, u_prev: float, y_ref: float) -> np.ndarray:
+        """The NLP's parameter vector p = [x_hat, u_prev, y_ref, u_target].
+
+        Parameters
+        ----------
+        x_hat : numpy.ndarray
+            The state estimate (nx,).
+        u_prev : float
+            The input applied last [A^2].
+        y_ref : float
+            The reference [N/m].
+
+        Returns
+        -------
+        numpy.ndarray
+            p (nx + 3,); u_target is steady_target's with a target weight, else 0 (unused).
+        """
+        u_target = self.steady_target(x_hat, y_ref) if self.has_target else 0.0
+        # np.concatenate, not np.r_: np.r_ parses its index each call (~10 us a step here)
+        return np.concatenate((x_hat, (u_prev, y_ref, u_target)))
+
     def steady_target(self, x_hat, y_ref: float) -> float:
         """The steady-state target u_s (MPCSettings.target_weight) [A^2].
 
@@ -636,11 +657,7 @@ class MPCBase:
         x_hat = np.asarray(x_hat, dtype=float)
         if x_hat.shape != (self.model.nx,) or not np.isfinite(x_hat).all():
             raise ValueError(f"x_hat must be a finite vector of shape ({self.model.nx},)")
-        # np.concatenate, not np.r_: np.r_ parses its index each call (~10 us a step here)
-        y_ref = check_number("y_ref", y_ref)
-        pb = self.problem
-        u_target = pb.steady_target(x_hat, y_ref) if pb.has_target else 0.0
-        return np.concatenate((x_hat, (check_number("u_prev", u_prev), y_ref, u_target)))
+        return self.problem.parameters(x_hat, check_number("u_prev", u_prev), check_number("y_ref", y_ref))
 
     def _shifted(self):
         """The previous plan moved one sample ahead (last increment 0), slack reset to 0."""
