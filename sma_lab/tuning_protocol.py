@@ -455,8 +455,9 @@ def search(controller: str, axes: dict, fixed: dict, seeds, score, run_kwargs: d
             "on_edge": on_edge, "axes": {k: ax.grid() for k, ax in axes.items()}}
 
 
-def confirm(controller: str, tried: list, fixed: dict, seeds, score, run_kwargs: dict, log=print) -> int:
-    """The confirmation round of a controller's structures (CONFIRM_SEEDS): which one to keep.
+def confirm(controller: str, tried: list, fixed: dict, seeds, score, run_kwargs: dict, log=print) -> None:
+    """The confirmation round of a controller's structures (CONFIRM_SEEDS): each one's score over all
+    seeds, by which pick keeps one.
 
     Parameters
     ----------
@@ -476,11 +477,6 @@ def confirm(controller: str, tried: list, fixed: dict, seeds, score, run_kwargs:
         For sma_lab.sweep.tuning_table.
     log : callable
         Progress lines.
-
-    Returns
-    -------
-    int
-        The index in tried of the structure with the lowest score_all.
     """
     for t in tried:
         row = _run_chosen(controller, t, fixed, CONFIRM_SEEDS, run_kwargs, score).iloc[0]
@@ -490,7 +486,6 @@ def confirm(controller: str, tried: list, fixed: dict, seeds, score, run_kwargs:
                           (t["score"] * len(seeds) + t["confirm_score"] * n) / (len(seeds) + n))
         log(f"  {controller} {t['structure']}: confirmation {t['confirm_score']}, over all seeds "
             f"{t['score_all']:.4g}")
-    return min(range(len(tried)), key=lambda i: tried[i]["score_all"])
 
 
 def screen(controller: str, candidates: list, fixed: dict, seeds, run_kwargs: dict, log=print) -> None:
@@ -528,10 +523,10 @@ def screen(controller: str, candidates: list, fixed: dict, seeds, run_kwargs: di
                        "input_tv_levels": None if tv is None else [_num(v) for v in tv.mean(axis=0)],
                        "rmse_mean": None if lc is None else _num(ok["rmse"].mean())}
         h = t["screen"]
-        tv_sum = None if h["input_tv_levels"] is None else sum(v or 0.0 for v in h["input_tv_levels"])
         if h["lc_worst"] is None:
             log(f"  {controller} {t['structure'] or ''}: screening round, no run completed")
             continue
+        tv_sum = sum(v or 0.0 for v in h["input_tv_levels"])
         log(f"  {controller} {t['structure'] or ''}: screening round, worst limit cycle {h['lc_worst']:.3g} "
             f"N/m ({h['levels_over']} seed-levels over {LC_LIMIT:g}), input variation over the scan "
             f"{tv_sum:.4g}")
@@ -662,6 +657,8 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     step_s = 10.0 if quick else TUNING_STEP_S
     seeds = TUNING_SEEDS[:1] if quick else TUNING_SEEDS
     screen_seeds = SCREEN_SEEDS[:1] if quick else SCREEN_SEEDS
+    own_command = f"sma-lab tune --plant {plant}" + (" --quick" if quick else "") \
+        + ("" if screen_round else " --no-screen")
     fixed = {**fixed_plant, "staircase": "tuning", "step_s": step_s}
     sp = spaces(setup, quick)
     tv_cost = TV_COST if tv_cost is None else tv_cost
@@ -717,15 +714,13 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
             res["wall_s"] = round(time.perf_counter() - tc, 1)
             res["versions"] = sweep.versions()
             log(f"  {c}: chosen {res['chosen']} score {res['score']:.4g} ({res['wall_s']} s)")
-            res["command"] = command or f"sma-lab tune --plant {plant}" + (" --quick" if quick else "") \
-                + ("" if screen_round else " --no-screen")
+            res["command"] = command or own_command
             results[c] = res
     finally:
         if client is not None:
             sweep.stop_cluster(client)
     doc = {"plant": plant, "rig_params": None if params is None else _params_dict(params),
-           "command": regenerate or f"sma-lab tune --plant {plant}" + (" --quick" if quick else "")
-           + ("" if screen_round else " --no-screen"),
+           "command": regenerate or own_command,
            "quick": bool(quick),
            "staircase": {"levels_paper_range": list(TUNING_LEVELS),
                          "levels": list(tuning_scenario(setup, step_s).levels), "step_s": step_s,

@@ -68,6 +68,9 @@ def test_a_target_needs_the_augmented_models_steady_output_and_a_weight_that_is_
         _settings(-1.0)
     with pytest.raises(ValueError, match="target_weight"):
         _settings(float("nan"))
+    m, x = _cold()
+    with pytest.raises(ValueError, match="target_weight > 0"):  # no grid without a weight
+        MPC(m, _settings(0.0), LIMITS).problem.steady_target(x, 90.0)
 
 
 def test_on_the_thick_wire_small_steps_from_cold_are_made_not_kept():

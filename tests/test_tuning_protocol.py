@@ -82,8 +82,8 @@ def test_confirmation_keeps_the_structure_best_over_all_seeds_not_the_luckiest_s
     monkeypatch.setattr(sweep, "tuning_table", table)
     tried = [{"structure": {"tail_tau": 0.0}, "chosen": {"tail_tau": 0.0, "R": 0.1}, "score": 4.30},
              {"structure": {"tail_tau": 3.0}, "chosen": {"tail_tau": 3.0, "R": 0.5}, "score": 4.35}]
-    kept = tp.confirm("EKF-MPC", tried, {"plant": "paper"}, tp.TUNING_SEEDS, None, {}, log=lambda s: None)
-    assert kept == 1
+    tp.confirm("EKF-MPC", tried, {"plant": "paper"}, tp.TUNING_SEEDS, None, {}, log=lambda s: None)
+    assert tp.pick(tried) == 1
     assert tried[0]["score_all"] == pytest.approx(4.40) and tried[1]["score_all"] == pytest.approx(4.275)
     assert tried[1]["confirm_score"] == pytest.approx(4.2)
 

@@ -593,7 +593,14 @@ class MPCProblem:
         -------
         float
             u_s [A^2], within [u_min, u_max].
+
+        Raises
+        ------
+        ValueError
+            If the problem was built without a target weight.
         """
+        if not self.has_target:  # the grid is built only with a target weight
+            raise ValueError("steady_target needs MPCSettings.target_weight > 0")
         if self._y_ss_fn is None:
             self._y_ss_fn = NumericFunction(self.machine(self._y_ss_grid))
         x_hat = np.asarray(x_hat, dtype=float)
