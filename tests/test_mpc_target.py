@@ -35,15 +35,46 @@ def test_the_target_is_the_least_move_whose_steady_stiffness_is_the_reference():
         u_s = pb.steady_target(x, y_ref)
         assert m.steady_output(x, u_s) == pytest.approx(y_ref, abs=0.5)  # a grid of 129 inputs
         assert 0.0 < u_s < 1.0
-    # already there: every input up to the band's start holds the cold stiffness; the least move is
-    # the input that holds the temperature where it is
+    # already there: every input up to the band's start holds the cold stiffness. The least move
+    # ('hold') is the input that holds the temperature where it is; by the range ('range', the
+    # default), the cold stiffness is the bottom of the range, the next step can only go up, and
+    # the target is the interval's heating edge, the last input before the stiffness rises
+    hold = MPC(m, _settings(0.1).with_(target_rule="hold"), LIMITS).problem
+    assert hold.steady_target(x, y0) == pytest.approx(float(holding_input(m, x)), abs=1.0 / 128)
     u_s = pb.steady_target(x, y0)
-    assert u_s == pytest.approx(float(holding_input(m, x)), abs=1.0 / 128)
+    best = min(abs(m.steady_output(x, u) - y0) for u in np.linspace(0.0, 1.0, 129))
+    assert abs(m.steady_output(x, u_s) - y0) <= best + TARGET_TOL + 1e-9  # one of the equals
+    assert abs(m.steady_output(x, u_s + 2.0 / 128) - y0) > best + TARGET_TOL  # and their last
+    assert u_s > float(holding_input(m, x)) + 0.1
     # out of reach: as near the top as the saturated envelope lets the stiffness come, the least
     # input that does
     u_s = pb.steady_target(x, 1e3)
     top = max(m.steady_output(x, u) for u in np.linspace(0.0, 1.0, 129))
     assert m.steady_output(x, u_s) >= top - TARGET_TOL and u_s > 0.9
+
+
+def test_the_range_rule_waits_where_the_next_step_is_likeliest_to_go():
+    """Among the inputs that hold the cold stiffness, the target sits at fraction f of the interval
+    from its heating edge to its cooling edge, f the level's place in ref_range: the heating edge
+    for a level at the bottom of the range, the lowest input for one at its top, between for one
+    in the middle; without a range the rule falls back to the least move."""
+    m, x = _cold()
+    y0 = m.output(x)
+
+    def target(**kw):
+        return MPC(m, _settings(0.1).with_(**kw), LIMITS).problem.steady_target(x, y0)
+
+    edge = target(ref_range=(y0, y0 + 100.0))  # f = 0
+    assert target(ref_range=(y0 - 100.0, y0)) == 0.0  # f = 1: the interval's cooling end
+    assert target(ref_range=(y0 - 50.0, y0 + 50.0)) == pytest.approx(edge / 2, abs=1.0 / 128)  # f = 1/2
+    bare = MPC(m, _settings(0.1).with_(y_span=LIMITS.y_span),  # no output range: no ref_range
+               PlantLimits(u_max=1.0)).problem
+    assert bare.steady_target(x, y0) == pytest.approx(float(holding_input(m, x)), abs=1.0 / 128)
+    for bad in ((1.0,), (2.0, 1.0), "ab", (0.0, float("nan"))):
+        with pytest.raises(ValueError, match="ref_range"):
+            _settings(0.1).with_(ref_range=bad)
+    with pytest.raises(ValueError, match="target_rule"):
+        _settings(0.1).with_(target_rule="lowest")
 
 
 def test_a_cold_spring_makes_a_small_step_with_the_target_and_keeps_it_as_an_error_without():

@@ -124,7 +124,7 @@ class MPCSettings:
         Weight (same units as R; default 0: none) on the plan's final, held input differing from
         the steady-state target u_s: the held input whose steady stiffness (the model's y_ss from
         the estimate, its disturbance included) is nearest the reference, among equals the one
-        nearest the input that holds the temperature (MPCProblem.steady_target). Needs the
+        target_rule picks (MPCProblem.steady_target). Needs the
         augmented model's ``casadi().y_ss``. Why: the move weight R prices each increment, the
         tracking cost a 1.5 s horizon; a small step that needs a large input change (from a
         cold spring below its transformation band, or across a dead zone) then costs more to
@@ -133,6 +133,23 @@ class MPCSettings:
         target is where the input must end; the term pulls the plan there (Muske and Badgwell
         2002, Pannocchia and Rawlings 2003: the regulator penalises the distance to the target
         that the disturbance estimate gives), and the target is one of the start plans.
+    target_rule : str
+        Which of the held inputs that give the reference's stiffness equally well is the target
+        (used with target_weight > 0). Inside a hysteresis loop a whole interval does (from the
+        input where the stiffness starts to fall on cooling to the one where it starts to rise
+        on heating), and where the spring waits in it decides how soon it answers the next
+        step: from the interval's cooling edge a cooling step moves the stiffness at once, a
+        heating step must first cross the loop, and the other way round. 'range' (default): a
+        prior over the next step, every reference of the range as likely: a level at fraction
+        f of ref_range goes down next with probability f, so the target sits at fraction f of
+        the interval from its heating edge towards its cooling edge (the top of the range waits
+        at the cooling edge, the bottom at the heating edge, the middle in the middle). 'hold':
+        the one nearest the input that holds the temperature where it is (the least move; the
+        kit's rule before 'range': docs/control_scores.md, "Where the spring waits"). 'range'
+        without a ref_range falls back to 'hold'.
+    ref_range : tuple of float or None
+        (y_lo, y_hi) [N/m], the references' range for target_rule 'range'; None (default): the
+        plant's identified output range (PlantLimits.y_min, y_max), when it has one.
     move_l1 : float
         Weight (default 0: none) on the moves' absolute size, sum_i |du_i| / u_span (raw weights:
         sum_i |du_i| [1/A^2]), smoothed below MOVE_L1_SMOOTH of the input range so that the cost
@@ -221,6 +238,8 @@ class MPCSettings:
     tail_tau: float = 0.0
     hold_weight: float = 0.0
     target_weight: float = 0.0
+    target_rule: str = "range"
+    ref_range: tuple | None = None
     input_weight: float = 0.0
     move_l1: float = 0.0
     u_min: float | None = None
@@ -239,6 +258,7 @@ class MPCSettings:
 
     BOUNDS = ("u_min", "u_max", "du_min", "du_max", "y_min", "y_max")
     WEIGHTS = ("raw", "normalised")
+    TARGET_RULES = ("range", "hold")
 
     def __post_init__(self):
         for name in ("Nc", "max_iter"):
@@ -263,6 +283,15 @@ class MPCSettings:
         object.__setattr__(self, "Q", check_number("MPCSettings.Q", self.Q, positive=True))
         object.__setattr__(self, "R", check_number("MPCSettings.R", self.R, nonneg=True))
         check_choice("MPCSettings.weights", self.weights, self.WEIGHTS)
+        check_choice("MPCSettings.target_rule", self.target_rule, self.TARGET_RULES)
+        if self.ref_range is not None:
+            r = self.ref_range
+            if isinstance(r, (str, bytes)) or not hasattr(r, "__len__") or len(r) != 2:
+                raise ValueError(f"MPCSettings.ref_range must be (y_lo, y_hi) [N/m], got {r!r}")
+            lo, hi = (check_number("MPCSettings.ref_range", v) for v in r)
+            if not lo < hi:
+                raise ValueError(f"MPCSettings.ref_range must have y_lo < y_hi, got {r!r}")
+            object.__setattr__(self, "ref_range", (lo, hi))
         object.__setattr__(self, "Q_terminal", check_number("MPCSettings.Q_terminal", self.Q_terminal,
                                                             nonneg=True))
         object.__setattr__(self, "tail_tau", check_number("MPCSettings.tail_tau", self.tail_tau,
@@ -340,6 +369,8 @@ class MPCSettings:
             out = replace(out, u_span=span)
         if out.y_span is None and limits.y_min is not None:
             out = replace(out, y_span=limits.y_span)
+        if out.ref_range is None and limits.y_min is not None:
+            out = replace(out, ref_range=(limits.y_min, limits.y_max))
         if out.weights == "normalised" and out.y_span is None:
             raise ValueError("MPCSettings: weights='normalised' needs y_span, or limits with the identified "
                              "output range (PlantLimits.with_output_range)")
@@ -476,6 +507,8 @@ class MPCProblem:
         if s.input_weight > 0:
             res.append(r_in * (u_cum[Nc - 1] - s.u_min))
         self._y_ss_grid, self._model = None, model
+        self._target_rule = "range" if s.target_rule == "range" and s.ref_range is not None else "hold"
+        self._ref_range = s.ref_range
         self.has_target = s.target_weight > 0  # p's u_target is steady_target's (else 0, unused)
         if self.has_target:
             if getattr(cm, "y_ss", None) is None:
@@ -577,10 +610,12 @@ class MPCProblem:
         lead to from x_hat (the model's y_ss: the temperature's steady state, one play step
         there, the disturbance estimate added); u_s is the one nearest y_ref, and among those
         within TARGET_TOL of the nearest (a whole interval of inputs holds a stiffness inside a
-        hysteresis loop, or below the transformation band) the one nearest the input that holds
-        the temperature where it is (holding_input): the least move that ends at the reference.
-        A grid, not a root search: y_ss is flat over such intervals, where Newton's method has no
-        slope to follow.
+        hysteresis loop, or below the transformation band) the one MPCSettings.target_rule
+        picks: with 'range' the one at fraction f = (y_ref - y_lo) / (y_hi - y_lo) of ref_range
+        from the interval's highest input (heating edge) towards its lowest (cooling edge), with
+        'hold' the one nearest the input that holds the temperature where it is
+        (holding_input). A grid, not a root search: y_ss is flat over such intervals, where
+        Newton's method has no slope to follow.
 
         Parameters
         ----------
@@ -606,9 +641,16 @@ class MPCProblem:
         x_hat = np.asarray(x_hat, dtype=float)
         ys = np.asarray(self._y_ss_fn(x_hat, self._u_grid), dtype=float).ravel()  # x_hat for every column
         err = np.abs(ys - y_ref)
-        near = np.flatnonzero(err <= err.min() + TARGET_TOL)
-        u_hold = float(holding_input(self._model, x_hat))
-        return float(self._u_grid[near[np.argmin(np.abs(self._u_grid[near] - u_hold))]])
+        u_near = self._u_grid[err <= err.min() + TARGET_TOL]
+        if self._target_rule == "range":
+            # heating raises the stiffness: the higher the level in its range, the likelier the next
+            # step goes down, and the nearer the cooling edge (the lowest input) the spring waits
+            lo, hi = self._ref_range
+            f = min(max((float(y_ref) - lo) / (hi - lo), 0.0), 1.0)
+            u_pref = u_near.max() - f * (u_near.max() - u_near.min())
+        else:
+            u_pref = float(holding_input(self._model, x_hat))
+        return float(u_near[np.argmin(np.abs(u_near - u_pref))])
 
     def best_start(self, z_shift, p) -> tuple:
         """(z0, shifted): the candidate of lowest cost, and whether it is the shifted plan."""

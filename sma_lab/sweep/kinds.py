@@ -165,6 +165,7 @@ def make_controller(p: dict, setup, tuning=None, compiled: bool = False):
         settings = pl_settings.with_(Np=p["Np"], Nc=p["Nc"], Q=p["Q"], R=p["R"], Q_terminal=p["Q_terminal"],
                                      tail_tau=p["tail_tau"],
                                      hold_weight=p["hold_weight"], target_weight=p["target_weight"],
+                                     target_rule=p.get("target_rule", "range"),
                                      input_weight=p["input_weight"],
                                      move_l1=p["move_l1"], tol=p["tol"],
                                      weights=p.get("weights", "normalised"), compiled=compiled)
@@ -247,6 +248,10 @@ for _k in (
     Knob("target_weight", MPC_KNOB_DEFAULTS["target_weight"], _num(nonneg=True), "method",
          "MPC weight [-] on the held input differing from the steady-state target, the input whose "
          "steady stiffness is the reference (0: none; MPCSettings.target_weight)", _is_mpc),
+    Knob("target_rule", "range", _choice("range", "hold"), "method",
+         "which held input of those that give the reference's stiffness is the target: 'range' (by "
+         "the level's place in the output range) or 'hold' (the least move; MPCSettings.target_rule)",
+         _is_mpc),
     Knob("input_weight", MPC_KNOB_DEFAULTS["input_weight"], _num(nonneg=True), "method",
          "MPC weight [-] on the held input's power above u_min, ((u - u_min)/u_span)^2 "
          "(0: none; MPCSettings.input_weight)", _is_mpc),
