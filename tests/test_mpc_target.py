@@ -57,7 +57,8 @@ def test_the_range_rule_waits_where_the_next_step_is_likeliest_to_go():
     """Among the inputs that hold the cold stiffness, the target sits at fraction f of the interval
     from its heating edge to its cooling edge, f the level's place in ref_range: the heating edge
     for a level at the bottom of the range, the lowest input for one at its top, between for one
-    in the middle; without a range the rule falls back to the least move."""
+    in the middle; where no input meets the reference within TARGET_MET, or without a range, the
+    rule falls back to the least move."""
     m, x = _cold()
     y0 = m.output(x)
 
@@ -67,6 +68,10 @@ def test_the_range_rule_waits_where_the_next_step_is_likeliest_to_go():
     edge = target(ref_range=(y0, y0 + 100.0))  # f = 0
     assert target(ref_range=(y0 - 100.0, y0)) == 0.0  # f = 1: the interval's cooling end
     assert target(ref_range=(y0 - 50.0, y0 + 50.0)) == pytest.approx(edge / 2, abs=1.0 / 128)  # f = 1/2
+    # a reference no input meets (below the cold stiffness, out of reach): no interval to place the
+    # wait in, the least move
+    below = MPC(m, _settings(0.1), LIMITS).problem.steady_target(x, y0 - 5.0)
+    assert below == pytest.approx(float(holding_input(m, x)), abs=1.0 / 128)
     bare = MPC(m, _settings(0.1).with_(y_span=LIMITS.y_span),  # no output range: no ref_range
                PlantLimits(u_max=1.0)).problem
     assert bare.steady_target(x, y0) == pytest.approx(float(holding_input(m, x)), abs=1.0 / 128)

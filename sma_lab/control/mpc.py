@@ -143,7 +143,8 @@ class MPCSettings:
         prior over the next step, every reference of the range as likely: a level at fraction
         f of ref_range goes down next with probability f, so the target sits at fraction f of
         the interval from its heating edge towards its cooling edge (the top of the range waits
-        at the cooling edge, the bottom at the heating edge, the middle in the middle). 'hold':
+        at the cooling edge, the bottom at the heating edge, the middle in the middle), where those
+        inputs meet the reference (within TARGET_MET, else as 'hold'). 'hold':
         the one nearest the input that holds the temperature where it is (the least move; the
         kit's rule before 'range': docs/control_scores.md, "Where the spring waits"). 'range'
         without a ref_range falls back to 'hold'.
@@ -383,6 +384,11 @@ class MPCSettings:
 TAIL_POINTS = 4  # the tail's quadrature points (MPCSettings.tail_tau)
 TARGET_POINTS = 129  # inputs on which the steady-state target is sought (MPCProblem.steady_target)
 TARGET_TOL = 0.02  # [N/m] steady stiffnesses within this of the nearest count as equal (steady_target)
+# [N/m] the range rule places the target only among inputs that meet the reference within this (the
+# steady error the kit's acceptance allows a rig); where none does (out of reach, or one grid step at a
+# steep branch edge moves y_ss by more), the least move: a place chosen among equally wrong inputs
+# jumped between the edge and the interval beside it with the noise, and the input with it
+TARGET_MET = 0.3
 # MPCSettings.move_l1's smoothing [fraction of the input range]: |v| is replaced by sqrt(v^2 + d^2) - d,
 # quadratic below ~d (1e-3 A^2 on a 1 A supply, under the noise of a held input), linear above
 MOVE_L1_SMOOTH = 1e-3
@@ -612,10 +618,10 @@ class MPCProblem:
         within TARGET_TOL of the nearest (a whole interval of inputs holds a stiffness inside a
         hysteresis loop, or below the transformation band) the one MPCSettings.target_rule
         picks: with 'range' the one at fraction f = (y_ref - y_lo) / (y_hi - y_lo) of ref_range
-        from the interval's highest input (heating edge) towards its lowest (cooling edge), with
-        'hold' the one nearest the input that holds the temperature where it is
-        (holding_input). A grid, not a root search: y_ss is flat over such intervals, where
-        Newton's method has no slope to follow.
+        from the interval's highest input (heating edge) towards its lowest (cooling edge) when
+        they meet the reference within TARGET_MET, otherwise and with 'hold' the one nearest the
+        input that holds the temperature where it is (holding_input). A grid, not a root
+        search: y_ss is flat over such intervals, where Newton's method has no slope to follow.
 
         Parameters
         ----------
@@ -642,7 +648,7 @@ class MPCProblem:
         ys = np.asarray(self._y_ss_fn(x_hat, self._u_grid), dtype=float).ravel()  # x_hat for every column
         err = np.abs(ys - y_ref)
         u_near = self._u_grid[err <= err.min() + TARGET_TOL]
-        if self._target_rule == "range":
+        if self._target_rule == "range" and err.min() <= TARGET_MET:
             # heating raises the stiffness: the higher the level in its range, the likelier the next
             # step goes down, and the nearer the cooling edge (the lowest input) the spring waits
             lo, hi = self._ref_range
