@@ -165,6 +165,7 @@ def test_sweep_knob_defaults_are_the_pipelines():
     d = sweep.MPC_KNOB_DEFAULTS
     assert (d["Np"], d["Nc"], d["Q"], d["R"], d["tail_tau"]) == (s.Np, s.Nc, s.Q, s.R, s.tail_tau)
     assert d["Q_terminal"] == s.Q_terminal
+    assert (d["target_weight"], d["target_rule"]) == (s.target_weight, s.target_rule)
     assert (d["hold_weight"], d["input_weight"], d["move_l1"], d["tol"]) == (s.hold_weight, s.input_weight,
                                                                              s.move_l1, s.tol)
     assert s.weights == "normalised"

@@ -19,7 +19,7 @@ MPC_CONTROLLERS = ("EKF-MPC", "EKF-RTI-MPC")
 # checks they agree), typed here so that building the registry imports no solver
 MPC_KNOB_DEFAULTS = {"Np": 15, "Nc": 3, "Q": 1.0, "R": 0.05, "disturbance": "output", "q_d": 0.2,
                      "Q_terminal": 3.0, "tail_tau": 0.0, "hold_weight": 0.0, "target_weight": 0.0,
-                     "input_weight": 0.0, "move_l1": 0.0, "tol": 1e-6}
+                     "target_rule": "range", "input_weight": 0.0, "move_l1": 0.0, "tol": 1e-6}
 CONTROLLER_CHOICES = MPC_CONTROLLERS + ("PID", "Feedforward")
 
 
@@ -165,7 +165,7 @@ def make_controller(p: dict, setup, tuning=None, compiled: bool = False):
         settings = pl_settings.with_(Np=p["Np"], Nc=p["Nc"], Q=p["Q"], R=p["R"], Q_terminal=p["Q_terminal"],
                                      tail_tau=p["tail_tau"],
                                      hold_weight=p["hold_weight"], target_weight=p["target_weight"],
-                                     target_rule=p.get("target_rule", "range"),
+                                     target_rule=p["target_rule"],
                                      input_weight=p["input_weight"],
                                      move_l1=p["move_l1"], tol=p["tol"],
                                      weights=p.get("weights", "normalised"), compiled=compiled)
@@ -248,7 +248,7 @@ for _k in (
     Knob("target_weight", MPC_KNOB_DEFAULTS["target_weight"], _num(nonneg=True), "method",
          "MPC weight [-] on the held input differing from the steady-state target, the input whose "
          "steady stiffness is the reference (0: none; MPCSettings.target_weight)", _is_mpc),
-    Knob("target_rule", "range", _choice("range", "hold"), "method",
+    Knob("target_rule", MPC_KNOB_DEFAULTS["target_rule"], _choice("range", "hold"), "method",
          "which held input of those that give the reference's stiffness is the target: 'range' (by "
          "the level's place in the output range) or 'hold' (the least move; MPCSettings.target_rule)",
          _is_mpc),
