@@ -304,3 +304,24 @@ def test_nudged_runs_refuse_a_bad_nudge():
 
     with pytest.raises(ValueError, match="nudge"):
         nudged_runs(pl.paper_setup(), None, cl.Scenario(), nudge=float("nan"))
+
+
+def test_top_level_runs_report_where_each_spring_ends_the_top_level():
+    """The temperature at the last sample of the highest level, not of the run: a more aggressive PI
+    holds the same level hotter or cooler, and each entry is its own run on a fresh plant."""
+    from sma_lab.control.pid import PIDGains, StiffnessPID
+    from sma_lab.studies.control import top_level_runs
+
+    setup = pl.paper_setup()
+    sc = cl.Scenario(levels=(80.0, 120.0, 90.0), step_s=5.0)
+    Ts = setup.preset.thermal.Ts
+    pids = {k: StiffnessPID(PIDGains(Kp=k, Ti=1.0), Ts, setup.limits) for k in (0.2, 0.5)}
+    out = top_level_runs(pids, lambda: PaperPlant(setup.preset, noise=None), sc)
+    for k, q in out.items():
+        r = q["record"]
+        top_end = 2 * sc.samples_per_level - 1  # the last sample of the 120 N/m level
+        assert q["T_end_top"] == r.T_true[top_end] and q["T_end_top"] != r.T_true[-1]
+        assert q["step_rmse"] == [s["rmse"] for s in r.metrics()["steps"]]
+        assert q["rmse"] == r.metrics()["average"]["rmse"]
+        assert np.array_equal(r.u, cl.run(pids[k], PaperPlant(setup.preset, noise=None), sc).u)
+    assert out[0.2]["T_end_top"] != out[0.5]["T_end_top"]

@@ -105,3 +105,36 @@ def nudged_runs(setup: Setup, controller, scenario: Scenario, nudge: float = 1e-
     apart = np.flatnonzero(du > SPLIT_DU)
     return {"records": (a, b), "du": du, "split_step": int(apart[0]) if apart.size else None,
             "step_rmse": tuple([s["rmse"] for s in r.metrics()["steps"]] for r in (a, b))}
+
+
+def top_level_runs(controllers: dict, make_plant, scenario: Scenario) -> dict:
+    """Each controller once on a fresh plant, with where the spring ends the staircase's top level.
+
+    The temperature at the end of the highest level is where the next (cooling) step starts from:
+    a spring kept hotter than its level needs answers it later (notebook 06, "Where the spring
+    waits").
+
+    Parameters
+    ----------
+    controllers : dict
+        {name: controller} (reset() and step()).
+    make_plant : callable
+        make_plant() -> a fresh plant (the same noise for every controller).
+    scenario : Scenario
+        The staircase.
+
+    Returns
+    -------
+    dict
+        {name: {"record": LoopRecord, "rmse": average step RMSE [N/m], "step_rmse": [...] per step
+        [N/m], "T_end_top": the spring's true temperature at the last sample of the top level
+        [degC]}}.
+    """
+    out = {}
+    for name, c in controllers.items():
+        r = run(c, make_plant(), scenario)
+        m = r.metrics()
+        top = np.flatnonzero(r.y_ref == r.y_ref.max())[-1]
+        out[name] = {"record": r, "rmse": m["average"]["rmse"], "step_rmse": [s["rmse"] for s in m["steps"]],
+                     "T_end_top": float(r.T_true[top])}
+    return out
