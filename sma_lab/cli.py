@@ -258,7 +258,7 @@ def wants_progress(asked: bool, rows: int, particles: int, iters: int, tty: bool
 
 
 def _cmd_fit(args) -> int:
-    from .identify import MIN_SAMPLES, PSOOptions, fit
+    from .identify import EXTEND_ROUNDS, MIN_SAMPLES, PSOOptions, fit
     from .identify.fit import MAX_FIT_ROWS, read_fit_columns
     from .io import atomic_write_text, check_output_file, json_text
 
@@ -268,6 +268,8 @@ def _cmd_fit(args) -> int:
     max_rows = MAX_FIT_ROWS if args.max_rows is None else args.max_rows
     if isinstance(max_rows, int) and max_rows < MIN_SAMPLES:
         raise UsageError(f"--max-rows must be at least {MIN_SAMPLES}, got {max_rows}")
+    if args.extend is not None and args.extend < 0:
+        raise UsageError(f"--extend must be 0 or more rounds, got {args.extend}")
     cols = read_fit_columns(args.file, args.input, args.output, flip_output=args.flip_output,
                             time_col=args.time, max_rows=max_rows)
     if cols.row_step > 1:
@@ -278,11 +280,15 @@ def _cmd_fit(args) -> int:
     print(f"{args.file}: fitting the {args.model.upper()} to {cols.T.size} rows ({args.particles} particles, "
           f"up to {args.iters} iterations)", flush=True)
     res = fit(cols.T, cols.y, args.model, options=options, refine_fit=False if args.no_refine else None,
-              seed=args.seed)
+              seed=args.seed, extend=EXTEND_ROUNDS if args.extend is None else args.extend)
     doc = {"file": str(args.file), "input": args.input, "output": args.output,
            "flip_output": bool(args.flip_output), "rows_in_file": cols.rows_in_file,
            "row_step": cols.row_step, **res.to_dict()}
     atomic_write_text(out, json_text(doc), overwrite=args.force)
+    for e in res.extensions:
+        print(f"box extended where the fit ended on a bound: {'; '.join(e['extended'])} (MSE {e['mse']:.4g})")
+    if res.on_bound:
+        print(f"on a bound of the box: {', '.join(res.on_bound)}")
     print(f"{res.model}: rmse {res.metrics['rmse']:.4g}, aae {res.metrics['aae']:.4g}, "
           f"mrde {res.metrics['mrde_pct']:.2f} % over {res.n_samples} samples; wrote {out}")
     return 0
@@ -494,6 +500,9 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--particles", type=int, default=40, help="swarm size (default 40)")
     ft.add_argument("--iters", type=int, default=150, help="swarm iterations (default 150)")
     ft.add_argument("--no-refine", action="store_true", help="skip the SGPI's gradient refinement")
+    ft.add_argument("--extend", type=int, default=None,
+                    help="rounds of box extension where the fit ends on a bound the model does not set "
+                         "(default sma_lab.identify.EXTEND_ROUNDS; 0 keeps the preset box)")
     ft.add_argument("--max-rows", type=int, default=None,
                     help="fit at most this many rows, one in k of a longer file (default 5000)")
     ft.add_argument("--progress", action="store_true",

@@ -203,7 +203,7 @@ def identify_rig(params: RigParams = DEFAULT_RIG, seed: int = 0, Ts: float = 0.1
         The rig.
     seed : int
         The rig's noise seed and the first PSO seed (identify.HEADLINE_RESTARTS swarm runs from
-        it, the best kept).
+        it, the best kept, its box extended where it ends on a bound: identify.EXTEND_ROUNDS).
     Ts : float
         The control period the thermal model is resampled to [s].
     against : str
@@ -268,7 +268,8 @@ def _identify_rig(params: RigParams, seed: int, Ts: float, against: str) -> Iden
     rec = identification_experiment(params, seed=seed, Ts=IDENTIFICATION_TS)
     th = thermal.fit_output_error(rec.temperature_degC, rec.current_A**2, rec.Ts, sensor_lag_s=params.tc_lag)
     T_fit = spring_temperature(rec, th.params) if against == "spring" else rec.temperature_degC
-    hy = identify.fit(T_fit, rec.stiffness_N_per_m, "sgpi", seed=seed, restarts=identify.HEADLINE_RESTARTS)
+    hy = identify.fit(T_fit, rec.stiffness_N_per_m, "sgpi", seed=seed, restarts=identify.HEADLINE_RESTARTS,
+                      extend=identify.EXTEND_ROUNDS)
     which = "the default rig" if params == DEFAULT_RIG else "a custom RigParams"
     preset = Preset(thermal=thermal.resample(th.params, Ts), hysteresis=hy.params, n_ops=hy.n_ops,
                     eps=hy.eps, T0=float(rec.temperature_degC[0]),

@@ -102,6 +102,17 @@ def test_bad_budget_is_a_usage_error(tmp_path, capsys):
                     str(tmp_path / "o.json"), "--particles", "1"], "n_particles")
 
 
+def test_a_negative_extend_is_a_usage_error_and_extensions_are_reported(tmp_path, capsys):
+    T, y = _loop()
+    f = _table(tmp_path / "loop.txt", T, y)
+    base = ["fit", str(f), "--input", "Temperature", "--output", "Strain", *SMALL]
+    _fails(capsys, [*base, "--json", str(tmp_path / "o.json"), "--extend", "-1"], "--extend")
+    assert not (tmp_path / "o.json").exists()
+    out = tmp_path / "kept.json"
+    assert main([*base, "--json", str(out), "--extend", "0"]) == 0
+    assert json.loads(out.read_text())["extensions"] == []  # the preset box, kept
+
+
 @pytest.mark.parametrize("missing", ["--input", "--json"])
 def test_required_options(tmp_path, missing):
     argv = ["fit", str(FLEXINOL_100), "--input", "Temperature", "--output", "Strain", "--json", "x.json"]

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from sma_lab import identify as idf
+from sma_lab import pipeline
 from sma_lab.models import thermal
 from sma_lab.models.hysteresis import GPI, SGPI
 from sma_lab.params import HYSTERESIS_NAMES, PAPER, HysteresisParams
@@ -343,6 +344,52 @@ def test_a_parameter_pinned_by_the_box_is_reported_on_its_bound(record):
     assert "c (upper)" in res.on_bound
     free = idf.fit(T, y, fixed={"rho": 10.0}, options=idf.PSOOptions(n_particles=20, iters=40), seed=0)
     assert not any(n.startswith("c ") for n in free.on_bound)
+
+
+def test_a_bound_the_data_do_not_set_is_extended_and_the_fit_continued_from_where_it_stopped(record):
+    T, y = record
+    d = idf.bounds_preset((T.min(), T.max()), (y.min(), y.max()), rho=10.0).as_dict()
+    true_c = THETA[HYSTERESIS_NAMES.index("c")]
+    d["c"] = (0.0, 0.5 * true_c)  # the data want Table 1's c: the box stops it at half
+    box = idf.Bounds.from_dict(d)
+    kw = {"fixed": {"rho": 10.0}, "bounds": box, "options": idf.PSOOptions(n_particles=20, iters=40),
+          "seed": 0}
+    pinned = idf.fit(T, y, **kw)
+    assert "c (upper)" in pinned.on_bound and pinned.extensions == () and pinned.bounds == box
+    ext = idf.fit(T, y, **kw, extend=3)
+    first = ext.extensions[0]
+    assert first["round"] == 1 and any(m.startswith("c (upper)") for m in first["extended"])
+    assert not any(n.startswith("c ") for n in ext.on_bound)  # c ends inside the extended box
+    assert ext.cost < pinned.cost and ext.params.c > 0.5 * true_c
+    assert ext.bounds.as_dict()["c"][1] > 0.5 * true_c  # the box the last round searched
+    assert ext.provenance()["extensions"] == [dict(e) for e in ext.extensions]
+    with pytest.raises(ValueError, match="extend"):
+        idf.fit(T, y, **kw, extend=-1)
+
+
+def test_the_models_own_bounds_are_never_extended():
+    from sma_lab.identify.fit import MODEL_BOUNDS, _extended
+
+    box = idf.bounds_preset((20.0, 110.0), (80.0, 153.0), rho=10.0)
+    wider, moved = _extended(box, ["b0 (upper)", "b3 (lower)"])
+    lo, hi = box.as_dict()["b0"]
+    assert wider.as_dict()["b0"] == (lo, hi + (hi - lo))  # moved out by the box's width
+    lo3, hi3 = box.as_dict()["b3"]
+    assert wider.as_dict()["b3"] == (lo3 - (hi3 - lo3), hi3)
+    assert moved[0].startswith("b0 (upper)") and len(moved) == 2
+    # amplitudes and slopes > 0, thresholds and the weights' decay >= 0: the model's, not the box's
+    assert {("a0", "lower"), ("b0", "lower"), ("a1", "lower"), ("b1", "lower"), ("c", "lower"),
+            ("tau", "lower")} <= MODEL_BOUNDS
+
+
+def test_the_rigs_controller_model_ends_inside_its_box():
+    # Deliver 5: the rig's identification run ended with b0 on the preset's 4 s; continued in a wider
+    # box it ends inside at the same fit (0.456 -> 0.455 N/m) and the same holds
+    ident = pipeline.identify_rig()
+    fit = ident.sgpi_fit
+    assert fit["on_bound"] == [] and fit["extensions"]
+    assert fit["extensions"][0]["extended"][0].startswith("b0 (upper)")
+    assert ident.sgpi_rmse < 0.46
 
 
 def test_table_2s_headline_fit_takes_the_best_of_its_restarts_and_ends_inside_its_box():

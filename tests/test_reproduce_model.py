@@ -66,13 +66,14 @@ def test_report_says_how_each_fit_was_got_and_what_ended_on_a_bound():
     runs = [{"seed": 0, "mse": 0.66, "on_bound": ["b0 (upper)", "tau (upper)"]},
             {"seed": 1, "mse": 0.34, "on_bound": []}]
     fit = {"rmse": 0.58, "aae": 0.29, "mrde_pct": 4.2, "seed": 1, "restarts": runs, "on_bound": []}
-    ctrl = {"rmse": 0.46, "seed": 2, "restarts": runs, "on_bound": ["b0 (upper)"]}
-    ident = {"rig": {"sgpi": fit, "gpi": fit}, "rig_controller_model": ctrl}
+    ext = [{"round": 1, "extended": ["b0 (upper) 4 -> 8"], "mse": 0.21, "on_bound": []}]
+    ctrl = {"rmse": 0.46, "seed": 2, "restarts": runs, "on_bound": [], "extensions": ext}
+    ident = {"rig": {"sgpi": fit, "gpi": {**fit, "on_bound": ["c (upper)"]}}, "rig_controller_model": ctrl}
     page = _identification({"identification": ident})
     assert "SGPI: the best of 2 swarm runs (seed 1 kept); on a bound of the box: none." in page
-    assert ("controllers&#x27; SGPI: the best of 2 swarm runs (seed 2 kept); on a bound of the box: "
-            "b0 (upper)") in page
-    assert "trades against its offset b3" in page
+    assert "GPI: the best of 2 swarm runs (seed 1 kept); on a bound of the box: c (upper)." in page
+    assert ("controllers&#x27; SGPI: the best of 2 swarm runs (seed 2 kept); its box extended where it "
+            "ended on a bound (b0 (upper) 4 -&gt; 8); on a bound of the box: none.") in page
 
 
 def test_report_shows_each_rows_steady_error_input_variation_and_worst_limit_cycle(tmp_path):

@@ -821,7 +821,10 @@ def build_ipopt(problem: MPCProblem, s: MPCSettings, warm: bool = True):
                       "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-3, "mu_strategy": "adaptive"})
     else:
         ipopt["max_soc"] = 0
-    opts = {"expand": True, "print_time": False, "error_on_fail": False, "ipopt": ipopt}
+    # calc_lam_p off: the multipliers of the parameters are never read, and computing them costs
+    # one more derivative evaluation per solve (a sixth of a warm solve's time)
+    opts = {"expand": True, "print_time": False, "error_on_fail": False, "calc_lam_p": False,
+            "ipopt": ipopt}
     if s.compiled:
         from .._casadi_compile import compiled_nlpsol
 

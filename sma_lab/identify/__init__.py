@@ -22,7 +22,7 @@ coordinates (transition centres instead of a2, b2) and the fixed rho that remove
 degeneracy of docs/paper_notes.md section 2.
 """
 
-from .fit import HEADLINE_RESTARTS, FitResult, HysteresisRegressor, fit, fit_table
+from .fit import EXTEND_ROUNDS, HEADLINE_RESTARTS, FitResult, HysteresisRegressor, fit, fit_table
 from .objective import (
            MIN_SAMPLES,
            MODELS,
@@ -38,8 +38,8 @@ from .objective import (
 from .pso import PSOOptions, PSOResult, pso
 from .refine import RefineResult, refine, scaled_params, sgpi_sensitivity
 
-__all__ = ["HEADLINE_RESTARTS", "FitResult", "HysteresisRegressor", "fit", "fit_table", "MIN_SAMPLES",
-           "MODELS", "PAPER_FIXED",
+__all__ = ["EXTEND_ROUNDS", "HEADLINE_RESTARTS", "FitResult", "HysteresisRegressor", "fit", "fit_table",
+           "MIN_SAMPLES", "MODELS", "PAPER_FIXED",
            "SEARCH_NAMES", "Bounds", "Objective", "bounds_preset", "from_search", "normalised_rho",
            "to_search",
            "PSOOptions", "PSOResult", "pso", "RefineResult", "refine", "scaled_params", "sgpi_sensitivity"]

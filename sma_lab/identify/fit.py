@@ -20,6 +20,19 @@ from .refine import refine
 # b0 and tau on their bounds, seed 2 at 0.58 with every parameter inside the box; on the thick
 # wire's identification run seed 0 at 0.65 N/m, seed 3 at 0.49. A fit takes seconds.
 HEADLINE_RESTARTS = 5
+# Rounds of box extension of the kit's headline fits (``fit``'s ``extend``). A parameter that ends
+# on a bound the data do not set is stopped by the box, not fitted: that side of its box is moved
+# out by the box's width and the fit continued from where it stopped (a swarm seeded with it, then
+# the refinement), until no such parameter is on a bound. The rigs' identification runs ended with
+# the cooling envelope's amplitude b0 on the preset's 4 s; continued, b0 ends inside at 9-13 s with
+# the offset b3 lower, the same fit and the same holds (docs/control_scores.md, "The box, extended").
+EXTEND_ROUNDS = 4
+# Bounds that are part of the model, never extended: amplitudes and slopes > 0 (the envelopes rise
+# with temperature: the sign symmetry a0 tanh(a1 T + a2) = -a0 tanh(-a1 T - a2) removed), thresholds
+# c >= 0 (a play operator's half-width), weights that do not grow with the threshold (tau >= 0),
+# and rho's box (the scale's convention; it is fixed unless a caller frees it).
+MODEL_BOUNDS = frozenset({("a0", "lower"), ("b0", "lower"), ("a1", "lower"), ("b1", "lower"),
+                          ("c", "lower"), ("tau", "lower"), ("rho", "lower"), ("rho", "upper")})
 
 
 @dataclass
@@ -30,7 +43,9 @@ class FitResult:
     the swarm's best cost per iteration; wall_s: {"pso", "refine"} seconds; bounds: the search
     box the fit used (the data's preset unless one was given); on_bound: the free parameters that
     ended within 0.1 % of the box's width from a bound ("b0 (upper)"); restarts: one {"seed",
-    "mse", "on_bound"} per swarm run when several were made (the kept one is ``seed``).
+    "mse", "on_bound"} per swarm run when several were made (the kept one is ``seed``);
+    extensions: one {"round", "extended", "mse", "on_bound"} per extension of the box (``fit``'s
+    ``extend``), ``bounds`` then being the box the last one searched.
     """
 
     model: str
@@ -49,14 +64,16 @@ class FitResult:
     bounds: Bounds | None = None
     on_bound: tuple = ()
     restarts: tuple = ()
+    extensions: tuple = ()
 
     def predict(self, T) -> np.ndarray:
         return model_for(self.params, self.n_ops, self.eps).simulate(T)
 
     def provenance(self) -> dict:
-        """How the fit was got, JSON-ready: {"seed" (the run kept), "restarts", "on_bound"}."""
+        """How the fit was got, JSON-ready: {"seed" (the run kept), "restarts", "on_bound",
+        "extensions"}."""
         return {"seed": self.seed, "restarts": [dict(r) for r in self.restarts],
-                "on_bound": list(self.on_bound)}
+                "on_bound": list(self.on_bound), "extensions": [dict(e) for e in self.extensions]}
 
     def to_dict(self) -> dict:
         """JSON-ready: model, parameters, rmse, aae, mrde_pct, n_samples, seed and the details."""
@@ -70,7 +87,8 @@ class FitResult:
 
 def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds: Bounds | None = None,
         fixed=None, options: PSOOptions | None = None, refine_fit: bool | None = None,
-        max_nfev: int = 100, seed: int | None = 0, start=None, restarts: int = 1) -> FitResult:
+        max_nfev: int = 100, seed: int | None = 0, start=None, restarts: int = 1,
+        extend: int = 0) -> FitResult:
     """Fit GPI or SGPI to a record: PSO over the free parameters, then (SGPI) refinement.
 
     Parameters
@@ -105,6 +123,11 @@ def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds
     restarts : int
         Independent swarm runs (seeds seed, seed + 1, ...; each refined), the lowest final MSE
         kept (HEADLINE_RESTARTS for the kit's own fits). Needs an integer seed when > 1.
+    extend : int
+        Rounds of box extension (EXTEND_ROUNDS for the kit's own fits; 0: the box is kept). While
+        the kept fit has a parameter on a bound outside MODEL_BOUNDS, that side of the box moves
+        out by the box's width and the fit continues from the kept point (one swarm run seeded
+        with it, then the refinement); a continuation is kept only where it is no worse.
 
     Returns
     -------
@@ -121,32 +144,70 @@ def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds
     if refine_fit and model != "sgpi":
         raise ValueError("refine_fit: only the SGPI is smooth enough to refine; use refine_fit=False")
     restarts = check_int("restarts", restarts, lo=1)
+    extend = check_int("extend", extend, lo=0)
     if restarts > 1 and seed is None:
         raise ValueError("restarts > 1 needs an integer seed (the runs use seed, seed + 1, ...)")
     low, high = np.asarray(bounds.low)[obj.free], np.asarray(bounds.high)[obj.free]
     x0 = None
     if start is not None:
         x0 = obj.free_of(start.to_array() if isinstance(start, HysteresisParams) else start)
-    runs = []
-    for i in range(restarts):
-        s_i = None if seed is None else int(seed) + i
-        res = pso(obj, low, high, options, s_i, x0=x0)
+    def one_run(s_i, low, high, box, start_z):
+        res = pso(obj, low, high, options, s_i, x0=start_z)
         z, cost, wall = res.x, res.cost, {"pso": res.wall_s}
         if refine_fit:
-            ref = refine(obj, z, max_nfev=max_nfev, bounds=bounds)
+            ref = refine(obj, z, max_nfev=max_nfev, bounds=box)
             wall["refine"] = ref.wall_s
             if ref.cost < cost:  # least_squares never ends worse than its start, but be explicit
                 z, cost = ref.x, ref.cost
-        runs.append((cost, s_i, z, res, wall, _on_bound(obj, z, low, high)))
-    cost, seed, z, res, wall, edge = min(runs, key=lambda r: r[0])
+        return cost, s_i, z, res, wall, _on_bound(obj, z, low, high)
+
+    runs = [one_run(None if seed is None else int(seed) + i, low, high, bounds, x0) for i in range(restarts)]
+    best = min(runs, key=lambda r: r[0])
+    extensions = []
+    for k in range(1, extend + 1):
+        sides = [e for e in best[5] if _side(e) not in MODEL_BOUNDS]
+        if not sides:
+            break
+        bounds, moved = _extended(bounds, sides)
+        low, high = np.asarray(bounds.low)[obj.free], np.asarray(bounds.high)[obj.free]
+        s_k = None if seed is None else int(seed) + restarts + k - 1
+        run = one_run(s_k, low, high, bounds, best[2])
+        runs.append(run)
+        # the box only grew, so the kept point is still inside it: keep whichever is better
+        if run[0] <= best[0]:
+            best = run
+        else:
+            best = best[:5] + (_on_bound(obj, best[2], low, high),)
+        extensions.append({"round": k, "extended": moved, "mse": float(best[0]), "on_bound": list(best[5])})
+    cost, seed, z, res, wall, edge = best
     wall = {k: sum(r[4].get(k, 0.0) for r in runs) for k in wall}
-    summary = (tuple({"seed": r[1], "mse": float(r[0]), "on_bound": list(r[5])} for r in runs)
+    summary = (tuple({"seed": r[1], "mse": float(r[0]), "on_bound": list(r[5])} for r in runs[:restarts])
                if restarts > 1 else ())
     params = HysteresisParams.from_array(obj.full(z))
     y_fit = model_for(params, n_ops, obj.eps).simulate(obj.T)
     return FitResult(model, params, fit_metrics(obj.y, y_fit), int(obj.T.size), seed, res.history,
                      res.cost, cost, obj.n_evals, check_n_ops(n_ops), obj.eps, obj.fixed, wall, bounds,
-                     edge, summary)
+                     edge, summary, tuple(extensions))
+
+
+def _side(entry: str) -> tuple:
+    """("b0", "upper") from an on_bound entry "b0 (upper)"."""
+    name, side = entry.split(" (")
+    return name, side.rstrip(")")
+
+
+def _extended(bounds: Bounds, entries) -> tuple:
+    """The box with each named side moved out by the parameter's box width, and what moved."""
+    d = bounds.as_dict()
+    moved = []
+    for entry in entries:
+        name, side = _side(entry)
+        lo, hi = d[name]
+        width = hi - lo
+        d[name] = (lo, hi + width) if side == "upper" else (lo - width, hi)
+        old, new = (hi, hi + width) if side == "upper" else (lo, lo - width)
+        moved.append(f"{name} ({side}) {old:.4g} -> {new:.4g}")
+    return Bounds.from_dict(d), moved
 
 
 def _on_bound(obj: Objective, z, low, high, frac: float = 1e-3) -> tuple:
@@ -281,7 +342,8 @@ def read_fit_columns(path, input_col: str, output_col: str, *, flip_output: bool
 
 def fit_table(path, input_col: str, output_col: str, model: str = "sgpi", *, flip_output: bool = False,
               time_col: str | None = None, seed: int | None = 0, options: PSOOptions | None = None,
-              refine_fit: bool | None = None, max_rows: int | None = MAX_FIT_ROWS) -> FitResult:
+              refine_fit: bool | None = None, max_rows: int | None = MAX_FIT_ROWS,
+              extend: int = EXTEND_ROUNDS) -> FitResult:
     """Fit a model to two columns of a whitespace- or comma-separated file with a header.
 
     The columns are read and checked by read_fit_columns (time order, variation, numeric range,
@@ -307,6 +369,8 @@ def fit_table(path, input_col: str, output_col: str, model: str = "sgpi", *, fli
         As for fit.
     max_rows : int or None
         The decimation limit (MAX_FIT_ROWS; None: all rows).
+    extend : int
+        Rounds of box extension, as for fit (default EXTEND_ROUNDS; 0 keeps the preset box).
 
     Returns
     -------
@@ -315,4 +379,4 @@ def fit_table(path, input_col: str, output_col: str, model: str = "sgpi", *, fli
     """
     cols = read_fit_columns(path, input_col, output_col, flip_output=flip_output, time_col=time_col,
                             max_rows=max_rows)
-    return fit(cols.T, cols.y, model, options=options, refine_fit=refine_fit, seed=seed)
+    return fit(cols.T, cols.y, model, options=options, refine_fit=refine_fit, seed=seed, extend=extend)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..identify.fit import HEADLINE_RESTARTS, fit
+from ..identify.fit import EXTEND_ROUNDS, HEADLINE_RESTARTS, fit
 from ..identify.objective import PAPER_FIXED
 from ..identify.pso import PSOOptions
 from ..io import FLEXINOL_STRESSES_MPA, load_flexinol, load_rig_csv
@@ -37,8 +37,9 @@ def reproduce_section(out_dir, quick: bool) -> dict:
     dict
         {"rig": {model: metrics, params and how the fit was got (seed kept, restarts, on_bound)},
         "rig_controller_model": the pipeline's fit (rmse, fitted_against, params, source, seed,
-        restarts, on_bound), "flexinol": {...}}. Full runs keep the best of HEADLINE_RESTARTS
-        swarm runs of each fit, quick runs one.
+        restarts, on_bound, extensions), "flexinol": {...}}. Full runs keep the best of
+        HEADLINE_RESTARTS swarm runs of each fit, its box extended where it ended on a bound
+        (EXTEND_ROUNDS); quick runs one, in the preset box.
     """
     from pathlib import Path
 
@@ -49,13 +50,13 @@ def reproduce_section(out_dir, quick: bool) -> dict:
     nfev = 15 if quick else 100
     rec = load_rig_csv()
     T, y = rec.temperature_degC, rec.stiffness_N_per_m
-    restarts = 1 if quick else HEADLINE_RESTARTS
-    fits = {m: fit(T, y, m, fixed=PAPER_FIXED, options=opts, max_nfev=nfev, seed=0, restarts=restarts)
-            for m in ("gpi", "sgpi")}
+    restarts, extend = (1, 0) if quick else (HEADLINE_RESTARTS, EXTEND_ROUNDS)
+    fits = {m: fit(T, y, m, fixed=PAPER_FIXED, options=opts, max_nfev=nfev, seed=0, restarts=restarts,
+                   extend=extend) for m in ("gpi", "sgpi")}
     flex = {s: load_flexinol(s) for s in FLEXINOL_STRESSES_MPA}
     train = 100
     f_flex = fit(flex[train]["T"], flex[train]["recovered"], "sgpi", options=opts, max_nfev=nfev, seed=0,
-                 restarts=restarts)
+                 restarts=restarts, extend=extend)
     validate = {str(s): _m(fit_metrics(d["recovered"], f_flex.predict(d["T"])), f_flex.params)
                 for s, d in flex.items() if s != train}
     _figures(out_dir, T, y, fits, flex, f_flex, train)

@@ -73,11 +73,11 @@ def _identification(res) -> str:
             [("the rig controllers' SGPI", ctrl or {})]:
         if fit.get("restarts"):  # how the fit was got: the best of several swarm runs
             edge = ", ".join(fit.get("on_bound") or []) or "none"
-            why = (" (the cooling envelope's amplitude b0 trades against its offset b3 along a valley the "
-                   "record does not resolve: with b0's bound widened b3 ends on its own, the fit and the "
-                   "holds unchanged; docs/control_scores.md)" if "b0 (upper)" in edge else "")
+            moved = "; ".join(m for e in fit.get("extensions") or [] for m in e["extended"])
+            ext = f"; its box extended where it ended on a bound ({moved})" if moved else ""
             out += (f"<p>{html.escape(name)}: the best of {len(fit['restarts'])} swarm runs (seed "
-                    f"{fit.get('seed')} kept); on a bound of the box: {html.escape(edge + why)}.</p>")
+                    f"{fit.get('seed')} kept){html.escape(ext)}; on a bound of the box: "
+                    f"{html.escape(edge)}.</p>")
     flex = ident.get("flexinol")
     if flex:
         fr = [("train", flex.get("train_MPa"), *(flex["sgpi"]["train"].get(k) for k in ("rmse", "mrde_pct")))]
