@@ -325,3 +325,27 @@ def test_top_level_runs_report_where_each_spring_ends_the_top_level():
         assert q["rmse"] == r.metrics()["average"]["rmse"]
         assert np.array_equal(r.u, cl.run(pids[k], PaperPlant(setup.preset, noise=None), sc).u)
     assert out[0.2]["T_end_top"] != out[0.5]["T_end_top"]
+
+
+def test_under_the_process_noise_a_held_input_lets_the_stiffness_creep_as_the_matched_sgpi_predicts():
+    """Noise shakes each operator off the clip the temperature holds it at, and the clip catches it
+    on one side only: the mean stiffness creeps away from the noise-free model's, after heating up,
+    after cooling down. An SGPI smoothed by matched_eps (2 q / sqrt(pi)) follows the mean."""
+    from sma_lab.estimation.ekf import PAPER_Q_STD
+    from sma_lab.studies.control import held_input_drift, matched_eps
+
+    eps = matched_eps(PAPER_Q_STD[1])
+    assert eps == pytest.approx(2 * 0.01 / math.sqrt(math.pi))
+    u = np.r_[np.full(300, 0.55), np.full(300, 0.3)]
+    d = held_input_drift(u, range(12), (eps,))
+    own, matched = d["noise_free"][1e-3], d["noise_free"][eps]
+    heated, cooled = 299, 599
+    assert d["mean"][heated] - own[heated] > 5.0  # crept up at the held input after heating [N/m]
+    assert d["mean"][cooled] < own[cooled] - 1.0  # and down after cooling
+    rms = {k: float(np.sqrt(np.mean((y - d["mean"]) ** 2))) for k, y in d["noise_free"].items()}
+    assert rms[eps] < 2.0 < 4.0 < rms[1e-3]
+    assert d["sd"].shape == u.shape and np.all(d["sd"][1:] > 0)
+    with pytest.raises(ValueError, match="q_std"):
+        matched_eps(0.0)
+    with pytest.raises(ValueError, match="seeds"):
+        held_input_drift(u, [])

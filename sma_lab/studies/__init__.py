@@ -4,6 +4,8 @@
 - ``estimation``: Tables 3-4, Figures 10-11, the NEES/NIS check;
 - ``identification``: the scaling valley, the spread of fits over seeds, the best operator weights
   a record allows;
-- ``control``: the spread of the Table 5 comparison over noise seeds, and one run twice with the
-  plant nudged by a billionth of a degree (how much of one run is the draw).
+- ``control``: the spread of the Table 5 comparison over noise seeds, one run twice with the
+  plant nudged by a billionth of a degree (how much of one run is the draw), where each spring ends
+  the top level, and how the paper's process noise lets a held spring creep (held_input_drift,
+  matched_eps).
 """

@@ -138,3 +138,77 @@ def top_level_runs(controllers: dict, make_plant, scenario: Scenario) -> dict:
         out[name] = {"record": r, "rmse": m["average"]["rmse"], "step_rmse": [s["rmse"] for s in m["steps"]],
                      "T_end_top": float(r.T_true[top])}
     return out
+
+
+def matched_eps(q_std: float) -> float:
+    """The SGPI smoothing whose recursion follows the mean of an operator under process noise.
+
+    An operator held at its clip by the temperature and shaken by noise of std q each sample is a
+    random walk reflected at the clip: its mean leaves the clip as q sqrt(2k / pi) after k samples.
+    The SGPI's smax(L, w) = (L + w + sqrt((w - L)^2 + eps^2)) / 2 moves the gap d = w - L by
+    eps^2 / (4 d) a sample, d ~ eps sqrt(k / 2): the same growth for eps = 2 q / sqrt(pi).
+
+    Parameters
+    ----------
+    q_std : float
+        The operators' process noise std per sample [operator units], > 0.
+
+    Returns
+    -------
+    float
+        eps [operator units].
+    """
+    q = check_number("q_std", q_std)
+    if q <= 0:
+        raise ValueError(f"q_std must be > 0, got {q_std!r}")
+    return 2.0 * q / math.sqrt(math.pi)
+
+
+def held_input_drift(u, seeds=range(20), eps_values=(), preset=None, noise=None) -> dict:
+    """The paper plant's true stiffness under an open-loop input: the mean over noise seeds beside
+    the noise-free model's trajectories.
+
+    Under the paper's process noise a held input does not hold the stiffness: each operator the
+    temperature holds at its clip is shaken off it by the noise and the clip catches it only on
+    one side, so the operators creep away from the clip (and the temperature's own noise ratchets
+    them by its peaks). The noise-free model of the same parameters misses that creep; an SGPI
+    smoothed by matched_eps follows its mean (notebook 06, "What the process noise does to a held
+    spring").
+
+    Parameters
+    ----------
+    u : array_like
+        The inputs (N,) [A^2], u[k] held from t_k to t_{k+1}.
+    seeds : iterable of int
+        Noise seeds of the mean.
+    eps_values : iterable of float
+        Smoothings of noise-free models to run beside the plant's own (whose eps is always run).
+    preset : sma_lab.params.Preset, optional
+        The plant's model (default PAPER).
+    noise : sma_lab.estimation.NoiseSpec, optional
+        Its noise (default the paper's, NoiseSpec.paper()).
+
+    Returns
+    -------
+    dict
+        {"t" [s], "mean", "sd" (N,) [N/m] of the true stiffness over the seeds, "noise_free":
+        {eps: (N,) [N/m]} from the plant's own eps and each of eps_values}.
+    """
+    from ..estimation import NoiseSpec
+    from ..models.statespace import StateSpaceModel
+    from ..params import PAPER
+
+    preset = PAPER if preset is None else preset
+    noise = NoiseSpec.paper(n_ops=preset.n_ops) if noise is None else noise
+    model = StateSpaceModel(preset)
+    p = np.asarray(model.p, dtype=float)
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds must name at least one noise seed")
+    ys = np.array([PaperPlant(model, noise, s).simulate(u).x[:, 1:] @ p for s in seeds])
+    free = {}
+    for eps in (preset.eps, *eps_values):
+        m = StateSpaceModel(dataclasses.replace(preset, eps=float(eps)))
+        traj = PaperPlant(m, None).simulate(u)
+        free[float(eps)] = traj.x[:, 1:] @ p
+    return {"t": traj.t, "mean": ys.mean(axis=0), "sd": ys.std(axis=0), "noise_free": free}
