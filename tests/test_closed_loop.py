@@ -338,7 +338,7 @@ def test_under_the_process_noise_a_held_input_lets_the_stiffness_creep_as_the_ma
     assert eps == pytest.approx(2 * 0.01 / math.sqrt(math.pi))
     u = np.r_[np.full(300, 0.55), np.full(300, 0.3)]
     d = held_input_drift(u, range(12), (eps,))
-    own, matched = d["noise_free"][1e-3], d["noise_free"][eps]
+    own = d["noise_free"][1e-3]
     heated, cooled = 299, 599
     assert d["mean"][heated] - own[heated] > 5.0  # crept up at the held input after heating [N/m]
     assert d["mean"][cooled] < own[cooled] - 1.0  # and down after cooling
