@@ -363,6 +363,7 @@ def test_a_bound_the_data_do_not_set_is_extended_and_the_fit_continued_from_wher
     assert ext.cost < pinned.cost and ext.params.c > 0.5 * true_c
     assert ext.bounds.as_dict()["c"][1] > 0.5 * true_c  # the box the last round searched
     assert ext.provenance()["extensions"] == [dict(e) for e in ext.extensions]
+    assert ext.seed == 0 and first["seed"] == 1  # the restart it descends from; the continuation's
     with pytest.raises(ValueError, match="extend"):
         idf.fit(T, y, **kw, extend=-1)
 

@@ -99,7 +99,10 @@ def test_reproduce_quick_from_the_installed_package(installed):
     assert 0 < ctrl["rmse"] < res["identification"]["rig"]["sgpi"]["rmse"]  # 0.46 vs 0.81 N/m
     # the best of several swarm runs, each reported with what ended on a bound (quick Table 2: one run)
     assert len(ctrl["restarts"]) > 1 and ctrl["seed"] in [r["seed"] for r in ctrl["restarts"]]
-    assert min(r["mse"] for r in ctrl["restarts"]) == pytest.approx(ctrl["rmse"] ** 2, rel=1e-6)
+    # continued where it ended on a bound (b0 on the preset's 4): no worse than its best restart
+    last = ctrl["extensions"][-1]
+    assert last["mse"] == pytest.approx(ctrl["rmse"] ** 2, rel=1e-6) and last["on_bound"] == []
+    assert min(r["mse"] for r in ctrl["restarts"]) >= last["mse"]
     assert "on_bound" in ctrl and res["identification"]["rig"]["sgpi"]["restarts"] == []
     assert (installed["work"] / "results" / "report.html").is_file()
 

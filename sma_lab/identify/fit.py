@@ -44,8 +44,9 @@ class FitResult:
     box the fit used (the data's preset unless one was given); on_bound: the free parameters that
     ended within 0.1 % of the box's width from a bound ("b0 (upper)"); restarts: one {"seed",
     "mse", "on_bound"} per swarm run when several were made (the kept one is ``seed``);
-    extensions: one {"round", "extended", "mse", "on_bound"} per extension of the box (``fit``'s
-    ``extend``), ``bounds`` then being the box the last one searched.
+    extensions: one {"round", "seed" (the continuation's swarm), "extended", "mse", "on_bound"}
+    per extension of the box (``fit``'s ``extend``), ``bounds`` then being the box the last one
+    searched; ``seed`` stays the restart the fit descends from.
     """
 
     model: str
@@ -173,12 +174,14 @@ def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds
         s_k = None if seed is None else int(seed) + restarts + k - 1
         run = one_run(s_k, low, high, bounds, best[2])
         runs.append(run)
-        # the box only grew, so the kept point is still inside it: keep whichever is better
+        # the box only grew, so the kept point is still inside it: keep whichever is better; the fit
+        # keeps the seed of the swarm run it descends from (the continuation's is in its entry)
         if run[0] <= best[0]:
-            best = run
+            best = (run[0], best[1]) + run[2:]
         else:
             best = best[:5] + (_on_bound(obj, best[2], low, high),)
-        extensions.append({"round": k, "extended": moved, "mse": float(best[0]), "on_bound": list(best[5])})
+        extensions.append({"round": k, "seed": s_k, "extended": moved, "mse": float(best[0]),
+                           "on_bound": list(best[5])})
     cost, seed, z, res, wall, edge = best
     wall = {k: sum(r[4].get(k, 0.0) for r in runs) for k in wall}
     summary = (tuple({"seed": r[1], "mse": float(r[0]), "on_bound": list(r[5])} for r in runs[:restarts])
