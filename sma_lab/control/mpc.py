@@ -822,7 +822,7 @@ def build_ipopt(problem: MPCProblem, s: MPCSettings, warm: bool = True):
     else:
         ipopt["max_soc"] = 0
     # calc_lam_p off: the multipliers of the parameters are never read, and computing them costs
-    # one more derivative evaluation per solve (a sixth of a warm solve's time)
+    # one more derivative evaluation per solve (0.02-0.04 ms of ~1.5 in paired runs here)
     opts = {"expand": True, "print_time": False, "error_on_fail": False, "calc_lam_p": False,
             "ipopt": ipopt}
     if s.compiled:

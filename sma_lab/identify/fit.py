@@ -24,8 +24,9 @@ HEADLINE_RESTARTS = 5
 # on a bound the data do not set is stopped by the box, not fitted: that side of its box is moved
 # out by the box's width and the fit continued from where it stopped (a swarm seeded with it, then
 # the refinement), until no such parameter is on a bound. The rigs' identification runs ended with
-# the cooling envelope's amplitude b0 on the preset's 4 s; continued, b0 ends inside at 9-13 s with
-# the offset b3 lower, the same fit and the same holds (docs/control_scores.md, "The box, extended").
+# the cooling envelope's amplitude b0 on the preset's 4 s; continued, b0 ends inside at 5.7-13.4 s
+# with the offset b3 lower, the fit a hair better and the holds within 0.06 N/m of before
+# (docs/control_scores.md, 2026-12-25).
 EXTEND_ROUNDS = 4
 # Bounds that are part of the model, never extended: amplitudes and slopes > 0 (the envelopes rise
 # with temperature: the sign symmetry a0 tanh(a1 T + a2) = -a0 tanh(-a1 T - a2) removed), thresholds
@@ -152,6 +153,7 @@ def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds
     x0 = None
     if start is not None:
         x0 = obj.free_of(start.to_array() if isinstance(start, HysteresisParams) else start)
+
     def one_run(s_i, low, high, box, start_z):
         res = pso(obj, low, high, options, s_i, x0=start_z)
         z, cost, wall = res.x, res.cost, {"pso": res.wall_s}
