@@ -369,7 +369,7 @@ def test_a_bound_the_data_do_not_set_is_extended_and_the_fit_continued_from_wher
 
 
 def test_the_models_own_bounds_are_never_extended():
-    from sma_lab.identify.fit import MODEL_BOUNDS, _extended
+    from sma_lab.identify.fit import MODEL_BOUNDS, _extendable, _extended
 
     box = idf.bounds_preset((20.0, 110.0), (80.0, 153.0), rho=10.0)
     wider, moved = _extended(box, ["b0 (upper)", "b3 (lower)"])
@@ -381,6 +381,10 @@ def test_the_models_own_bounds_are_never_extended():
     # amplitudes and slopes > 0, thresholds and the weights' decay >= 0: the model's, not the box's
     assert {("a0", "lower"), ("b0", "lower"), ("a1", "lower"), ("b1", "lower"), ("c", "lower"),
             ("tau", "lower")} <= MODEL_BOUNDS
+    # what the extension loop moves: the box's sides only
+    assert _extendable(["tau (lower)", "b0 (upper)", "c (lower)", "b3 (lower)", "a1 (lower)"]) == \
+        ["b0 (upper)", "b3 (lower)"]
+    assert _extendable(["c (upper)", "tau (upper)"]) == ["c (upper)", "tau (upper)"]
 
 
 def test_the_rigs_controller_model_ends_inside_its_box():

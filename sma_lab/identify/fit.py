@@ -149,39 +149,37 @@ def fit(T, y, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds
     extend = check_int("extend", extend, lo=0)
     if restarts > 1 and seed is None:
         raise ValueError("restarts > 1 needs an integer seed (the runs use seed, seed + 1, ...)")
-    low, high = np.asarray(bounds.low)[obj.free], np.asarray(bounds.high)[obj.free]
     x0 = None
     if start is not None:
         x0 = obj.free_of(start.to_array() if isinstance(start, HysteresisParams) else start)
 
-    def one_run(s_i, low, high, box, start_z):
-        res = pso(obj, low, high, options, s_i, x0=start_z)
+    def one_run(s_i, box, start_z):
+        res = pso(obj, *_free_box(obj, box), options, s_i, x0=start_z)
         z, cost, wall = res.x, res.cost, {"pso": res.wall_s}
         if refine_fit:
             ref = refine(obj, z, max_nfev=max_nfev, bounds=box)
             wall["refine"] = ref.wall_s
             if ref.cost < cost:  # least_squares never ends worse than its start, but be explicit
                 z, cost = ref.x, ref.cost
-        return cost, s_i, z, res, wall, _on_bound(obj, z, low, high)
+        return cost, s_i, z, res, wall, _on_bound(obj, z, box)
 
-    runs = [one_run(None if seed is None else int(seed) + i, low, high, bounds, x0) for i in range(restarts)]
+    runs = [one_run(None if seed is None else int(seed) + i, bounds, x0) for i in range(restarts)]
     best = min(runs, key=lambda r: r[0])
     extensions = []
     for k in range(1, extend + 1):
-        sides = [e for e in best[5] if _side(e) not in MODEL_BOUNDS]
+        sides = _extendable(best[5])
         if not sides:
             break
         bounds, moved = _extended(bounds, sides)
-        low, high = np.asarray(bounds.low)[obj.free], np.asarray(bounds.high)[obj.free]
         s_k = None if seed is None else int(seed) + restarts + k - 1
-        run = one_run(s_k, low, high, bounds, best[2])
+        run = one_run(s_k, bounds, best[2])
         runs.append(run)
         # the box only grew, so the kept point is still inside it: keep whichever is better; the fit
         # keeps the seed of the swarm run it descends from (the continuation's is in its entry)
         if run[0] <= best[0]:
             best = (run[0], best[1]) + run[2:]
         else:
-            best = best[:5] + (_on_bound(obj, best[2], low, high),)
+            best = best[:5] + (_on_bound(obj, best[2], bounds),)
         extensions.append({"round": k, "seed": s_k, "extended": moved, "mse": float(best[0]),
                            "on_bound": list(best[5])})
     cost, seed, z, res, wall, edge = best
@@ -201,6 +199,11 @@ def _side(entry: str) -> tuple:
     return name, side.rstrip(")")
 
 
+def _extendable(on_bound) -> list:
+    """The on_bound entries ("b0 (upper)") on a side the box set, not the model (MODEL_BOUNDS)."""
+    return [e for e in on_bound if _side(e) not in MODEL_BOUNDS]
+
+
 def _extended(bounds: Bounds, entries) -> tuple:
     """The box with each named side moved out by the parameter's box width, and what moved."""
     d = bounds.as_dict()
@@ -215,9 +218,15 @@ def _extended(bounds: Bounds, entries) -> tuple:
     return Bounds.from_dict(d), moved
 
 
-def _on_bound(obj: Objective, z, low, high, frac: float = 1e-3) -> tuple:
+def _free_box(obj: Objective, box: Bounds) -> tuple:
+    """(low, high) of the objective's free search coordinates in the box."""
+    return np.asarray(box.low)[obj.free], np.asarray(box.high)[obj.free]
+
+
+def _on_bound(obj: Objective, z, box: Bounds, frac: float = 1e-3) -> tuple:
     """The free parameters within frac of the box's width from a bound, as "name (lower)" or
     "name (upper)"."""
+    low, high = _free_box(obj, box)
     tol = frac * (high - low)
     out = []
     for n, v, lo, hi, t in zip(obj.free_names, z, low, high, tol, strict=True):

@@ -205,10 +205,10 @@ def held_input_drift(u, seeds=range(20), eps_values=(), preset=None, noise=None)
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds must name at least one noise seed")
-    ys = np.array([PaperPlant(model, noise, s).simulate(u).x[:, 1:] @ p for s in seeds])
+    runs = [PaperPlant(model, noise, s).simulate(u) for s in seeds]
+    ys = np.array([r.x[:, 1:] @ p for r in runs])
     free = {}
     for eps in (preset.eps, *eps_values):
         m = StateSpaceModel(dataclasses.replace(preset, eps=float(eps)))
-        traj = PaperPlant(m, None).simulate(u)
-        free[float(eps)] = traj.x[:, 1:] @ p
-    return {"t": traj.t, "mean": ys.mean(axis=0), "sd": ys.std(axis=0), "noise_free": free}
+        free[float(eps)] = PaperPlant(m, None).simulate(u).x[:, 1:] @ p
+    return {"t": runs[0].t, "mean": ys.mean(axis=0), "sd": ys.std(axis=0), "noise_free": free}
