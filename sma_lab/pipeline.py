@@ -375,7 +375,8 @@ def mpc_defaults(setup: Setup, settings: MPCSettings | None = None, **changes) -
     return out
 
 
-def make_ekf_mpc(setup: Setup, settings: MPCSettings | None = None, **changes) -> EKFMPC:
+def make_ekf_mpc(setup: Setup, settings: MPCSettings | None = None, eps: float | None = None,
+                 **changes) -> EKFMPC:
     """The pipeline's EKF-MPC for a set-up (mpc_defaults; ``solver='rti'`` for the RTI one).
 
     Parameters
@@ -384,6 +385,9 @@ def make_ekf_mpc(setup: Setup, settings: MPCSettings | None = None, **changes) -
         The set-up.
     settings : MPCSettings, optional
         The MPC's settings (default MPC_SETTINGS).
+    eps : float, optional
+        The SGPI smoothing of the controller's model, filter and plan [operator units] (default:
+        the set-up's model's; a stored tuning may choose another, sma_lab.tuning_protocol.structures_for).
     **changes
         Overrides (disturbance, q_d, drive, sensors, solver, P0).
 
@@ -392,8 +396,13 @@ def make_ekf_mpc(setup: Setup, settings: MPCSettings | None = None, **changes) -
     EKFMPC
         The controller.
     """
+    from dataclasses import replace
+
+    from ._checks import check_eps
+
     kw = mpc_defaults(setup, settings, **changes)
-    return EKFMPC(StateSpaceModel(setup.preset), mpc_noise(setup, kw["disturbance"]), kw.pop("settings"),
+    preset = setup.preset if eps is None else replace(setup.preset, eps=check_eps(eps))
+    return EKFMPC(StateSpaceModel(preset), mpc_noise(setup, kw["disturbance"]), kw.pop("settings"),
                   setup.limits, **kw)
 
 

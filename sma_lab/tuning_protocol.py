@@ -36,10 +36,12 @@ What `sma-lab tune` runs and what sma_lab.pipeline and `sma-lab reproduce` read 
   values beyond it along that axis (each extension reported), then a refinement: the
   geometric midpoints on either side of the best along every axis. The EKF-MPC's structures
   (``MPC_STRUCTURES``: its cost with the steady-state target, without and with the tail after
-  the horizon, the tail with the control horizon Nc = 3 or the paper's 5) are each searched
-  so; each one's chosen point is then run on four more seeds (``CONFIRM_SEEDS``, ``confirm``) and
-  screened, and the structure with the lowest mean score over all eight seeds among those that
-  pass the screen kept (each one's search, confirmation and screen stored under "structures").
+  the horizon, the tail with the control horizon Nc = 3 or the paper's 5; ``structures_for``
+  adds each again with the model smoothed to its filter's operator noise where that differs from
+  the model's own, in paper mode) are each searched so; each one's chosen point is then run on
+  four more seeds (``CONFIRM_SEEDS``, ``confirm``) and screened, and the structure with the
+  lowest mean score over all eight seeds among those that pass the screen kept (each one's
+  search, confirmation and screen stored under "structures").
 - **Runs** go through sma_lab.sweep.tuning_table (a dask LocalCluster with --workers N, or serial;
   common random numbers across settings).
 - **Stored** as strict JSON in sma_lab/data/tuning/<plant>.json with the command that
@@ -204,6 +206,17 @@ TARGET_WEIGHT = 0.1
 MPC_STRUCTURES = ({"tail_tau": 0.0, "target_weight": TARGET_WEIGHT},
                   {"tail_tau": 3.0, "target_weight": TARGET_WEIGHT},
                   {"tail_tau": 3.0, "Nc": 5, "target_weight": TARGET_WEIGHT})
+# Each structure again with the controller's model smoothed to the noise its filter gives the
+# operators (the sweep knob eps = models.hysteresis.matched_eps of that std), where that smoothing is
+# more than MATCHED_EPS_MIN_RATIO x the model's own. Why: an operator shaken by process noise is a
+# random walk reflected at the clip the temperature holds it at, so the noisy plant's mean leaves
+# the clip where the model as fitted keeps it (paper mode, held inputs: 103.8 -> 118.9 N/m after
+# 40 s against the model's 103.8), and a certainty-equivalent plan from that model under-predicts
+# the drift it must correct; the SGPI smoothed so follows the mean (1.00 N/m RMS against 6.55).
+# Paper mode's filter assumes the paper's 0.01 per sample (eps 0.0113, 11x the model's 1e-3); the
+# rigs' filters a tenth of it (eps 1.13e-3, the model's own within 13 %), where the structures
+# would repeat the ones above (docs/control_scores.md, "The model smoothed to its filter's noise").
+MATCHED_EPS_MIN_RATIO = 2.0
 # Not a structure: the power term (MPCSettings.input_weight). Searched as two more structures on
 # 12-23 it was kept for paper mode and the slow sensor, and on the slow sensor's Table 5 it left a
 # ~1 N/m steady error (0.98-1.06): a cost on the input moves the loop's steady state off the reference
@@ -225,6 +238,52 @@ MPC_STRUCTURES = ({"tail_tau": 0.0, "target_weight": TARGET_WEIGHT},
 # Nor a linear move price (the sweep knob move_l1, MPCSettings.move_l1), the dead band stated in
 # the cost: on the default rig's tuning staircase it scored 4.84 against 3.93, slowing three of its
 # five transients (docs/control_scores.md, "A linear move price").
+
+
+def mpc_structures(model_eps: float, q_w: float) -> tuple:
+    """The EKF-MPC's structures on a plant: MPC_STRUCTURES, then each with its model smoothed to
+    its filter's operator noise where that is more than MATCHED_EPS_MIN_RATIO x the model's eps.
+
+    Parameters
+    ----------
+    model_eps : float
+        The SGPI smoothing of the controller's model [operator units].
+    q_w : float
+        The std of the operators' process noise that the controller's filter assumes, per sample
+        [operator units] (0: none).
+
+    Returns
+    -------
+    tuple of dict
+        The structures, each the knobs it fixes.
+    """
+    from .models.hysteresis import matched_eps
+
+    if q_w <= 0:
+        return MPC_STRUCTURES
+    eps = matched_eps(q_w)
+    if eps <= MATCHED_EPS_MIN_RATIO * model_eps:
+        return MPC_STRUCTURES
+    return MPC_STRUCTURES + tuple({**st, "eps": eps} for st in MPC_STRUCTURES)
+
+
+def structures_for(setup) -> tuple:
+    """mpc_structures of a set-up: its model's eps and its EKF-MPC's operator noise.
+
+    Parameters
+    ----------
+    setup : sma_lab.pipeline.Setup
+        The plant's set-up.
+
+    Returns
+    -------
+    tuple of dict
+        The structures.
+    """
+    from .pipeline import mpc_defaults
+
+    q_w = math.sqrt(float(setup.noise.Q[1, 1])) * mpc_defaults(setup)["q_w_scale"]
+    return mpc_structures(setup.preset.eps, q_w)
 
 
 def spaces(setup, quick: bool = False) -> dict:
@@ -683,7 +742,7 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     try:
         for c in controllers:
             tc = time.perf_counter()
-            structures = MPC_STRUCTURES if c == "EKF-MPC" else ({},)
+            structures = structures_for(setup) if c == "EKF-MPC" else ({},)
             tried, runs = [], []
             for st in structures:
                 what = ", ".join(f"{k} = {v:g}" for k, v in st.items())

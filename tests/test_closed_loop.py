@@ -332,7 +332,8 @@ def test_under_the_process_noise_a_held_input_lets_the_stiffness_creep_as_the_ma
     on one side only: the mean stiffness creeps away from the noise-free model's, after heating up,
     after cooling down. An SGPI smoothed by matched_eps (2 q / sqrt(pi)) follows the mean."""
     from sma_lab.estimation.ekf import PAPER_Q_STD
-    from sma_lab.studies.control import held_input_drift, matched_eps
+    from sma_lab.models.hysteresis import matched_eps
+    from sma_lab.studies.control import held_input_drift
 
     eps = matched_eps(PAPER_Q_STD[1])
     assert eps == pytest.approx(2 * 0.01 / math.sqrt(math.pi))
@@ -349,3 +350,26 @@ def test_under_the_process_noise_a_held_input_lets_the_stiffness_creep_as_the_ma
         matched_eps(0.0)
     with pytest.raises(ValueError, match="seeds"):
         held_input_drift(u, [])
+
+
+def test_paper_modes_noise_taken_apart_the_operators_noise_is_what_keeps_every_held_level_moving():
+    """The same stored controllers on the paper plant with one part of the process noise at a time:
+    with the sensors' noise alone every controller holds its levels within 1 N/m (the 1 s average
+    over a level's last 10 s); the operators' noise moves them by more than 2, for every controller."""
+    from sma_lab.loop import Scenario
+    from sma_lab.studies.control import NOISE_PARTS, noise_parts
+
+    sc = Scenario((80.0, 110.0, 90.0), 30.0)
+    out = noise_parts([0], ["sensors", "sensors + operators"], sc)
+    assert set(out) == {"sensors", "sensors + operators"}
+    quiet, shaken = out["sensors"], out["sensors + operators"]
+    assert set(quiet) == {"EKF-MPC", "PID", "Feedforward"}
+    for name in quiet:
+        assert quiet[name]["limit_cycle_pp"] < 1.0 < 2.0 < shaken[name]["limit_cycle_pp"], name
+    for name in ("EKF-MPC", "PID"):  # the loops that settle: their steady error grows by half at least
+        assert shaken[name]["steady_error"] > 1.5 * quiet[name]["steady_error"], name
+    assert NOISE_PARTS["all (Table 5)"] == (0.1, 0.01)
+    with pytest.raises(ValueError, match="unknown noise part"):
+        noise_parts([0], ["wind"], sc)
+    with pytest.raises(ValueError, match="seed"):
+        noise_parts([], None, sc)

@@ -14,6 +14,9 @@ import pytest
 from sma_lab import paper, sweep
 from sma_lab import pipeline as pl
 from sma_lab import tuning_protocol as tp
+from sma_lab.estimation.ekf import PAPER_Q_STD
+from sma_lab.models.hysteresis import matched_eps
+from sma_lab.params import PAPER
 
 
 def _fake_table(optimum: dict, calls: list):
@@ -216,7 +219,10 @@ def test_stored_tunings_hold_their_command_grid_and_an_interior_choice(path):
             assert tried[0] < v < tried[-1], (name, k)
         assert min(p["score_mean"] for p in r["points"]) == pytest.approx(r["score"])
         if name == "EKF-MPC":  # every structure searched and confirmed, the best over all seeds kept
-            assert [st["structure"] for st in r["structures"]] == list(tp.MPC_STRUCTURES)
+            # the rigs' models are fitted at the paper's eps (identify.fit's default), their filters
+            # assume a tenth of the paper's operator noise
+            q_w = PAPER_Q_STD[1] * (1.0 if doc["plant"] == "paper" else pl.MPC_Q_W_SCALE_RIG)
+            assert [st["structure"] for st in r["structures"]] == list(tp.mpc_structures(PAPER.eps, q_w))
             for st in r["structures"]:
                 n1, n2 = len(tp.TUNING_SEEDS), len(tp.CONFIRM_SEEDS)
                 mean = (st["score"] * n1 + st["confirm_score"] * n2) / (n1 + n2)
@@ -549,3 +555,19 @@ def test_a_rig_without_a_tuning_gets_the_default_rigs_carried_over(monkeypatch):
     assert out["pid"]["Kp"] == pytest.approx(kp * start["Kp"], rel=1e-12)
     assert out["pid"]["Ti_s"] == pytest.approx(ti * start["Ti"], rel=1e-12)
     assert start["Kp"] != pytest.approx(base["pi_start"]["Kp"], rel=1e-3)  # another rig, another start
+
+
+def test_the_mpc_structures_add_the_model_smoothed_to_its_filters_noise_only_where_that_differs():
+    """Paper mode's filter shakes the operators by 0.01 a sample: each structure again with the
+    SGPI smoothed to match (eps 2 q / sqrt(pi), 11x the model's); a rig's filter assumes a tenth,
+    whose matched eps is the model's own within 13 %: the structures stay as they are."""
+    paper_st = tp.structures_for(pl.paper_setup())
+    n = len(tp.MPC_STRUCTURES)
+    assert paper_st[:n] == tp.MPC_STRUCTURES and len(paper_st) == 2 * n
+    for plain, smoothed in zip(paper_st[:n], paper_st[n:], strict=True):
+        assert smoothed == {**plain, "eps": pytest.approx(2 * 0.01 / math.sqrt(math.pi))}
+    assert matched_eps(0.01) / PAPER.eps > tp.MATCHED_EPS_MIN_RATIO
+    assert tp.mpc_structures(1e-3, 0.01 * pl.MPC_Q_W_SCALE_RIG) == tp.MPC_STRUCTURES
+    assert tp.mpc_structures(1e-3, 0.0) == tp.MPC_STRUCTURES
+    # the bound is on the ratio: a model already as smooth as its filter's noise is left as it is
+    assert tp.mpc_structures(0.0113, 0.01) == tp.MPC_STRUCTURES

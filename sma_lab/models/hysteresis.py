@@ -85,6 +85,30 @@ def smin(a, b, eps, ops=NP_OPS):
     return 0.5 * (a + b - ops.sqrt((a - b) ** 2 + eps**2))
 
 
+def matched_eps(q_std: float) -> float:
+    """The SGPI smoothing whose recursion follows the mean of an operator under process noise.
+
+    An operator held at its clip by the temperature and shaken by noise of std q each sample is a
+    random walk reflected at the clip: its mean leaves the clip as q sqrt(2k / pi) after k samples.
+    The SGPI's smax(L, w) = (L + w + sqrt((w - L)^2 + eps^2)) / 2 moves the gap d = w - L by
+    eps^2 / (4 d) a sample, d ~ eps sqrt(k / 2): the same growth for eps = 2 q / sqrt(pi).
+
+    Parameters
+    ----------
+    q_std : float
+        The operators' process noise std per sample [operator units], > 0.
+
+    Returns
+    -------
+    float
+        eps [operator units].
+    """
+    q = check_number("q_std", q_std)
+    if q <= 0:
+        raise ValueError(f"q_std must be > 0, got {q_std!r}")
+    return 2.0 * q / math.sqrt(math.pi)
+
+
 def play_step(gf, gl, r, w, eps=None, ops=NP_OPS):
     """One step of every play operator: max(gf - r, min(gl + r, w)), smoothed when eps is given."""
     if eps is None:

@@ -7,5 +7,6 @@
 - ``control``: the spread of the Table 5 comparison over noise seeds, one run twice with the
   plant nudged by a billionth of a degree (how much of one run is the draw), where each spring ends
   the top level, and how the paper's process noise lets a held spring creep (held_input_drift,
-  matched_eps).
+  with the SGPI smoothed to follow its mean, models.hysteresis.matched_eps), and which part of the
+  paper-mode noise costs which controller (noise_parts).
 """

@@ -11,8 +11,9 @@ import numpy as np
 from .._checks import check_number
 from ..control.mpc import MPCSettings
 from ..control.tuning import PIDTuning
+from ..estimation.ekf import PAPER_Q_STD, NoiseSpec
 from ..loop import Scenario, run
-from ..pipeline import CONTROLLERS, Setup, compare, paper_setup, reseeded
+from ..pipeline import CONTROLLERS, Setup, compare, paper_setup, reseeded, stored_tuning
 from ..plants.paper import PaperPlant
 from ..plants.rig import Rig
 
@@ -140,30 +141,6 @@ def top_level_runs(controllers: dict, make_plant, scenario: Scenario) -> dict:
     return out
 
 
-def matched_eps(q_std: float) -> float:
-    """The SGPI smoothing whose recursion follows the mean of an operator under process noise.
-
-    An operator held at its clip by the temperature and shaken by noise of std q each sample is a
-    random walk reflected at the clip: its mean leaves the clip as q sqrt(2k / pi) after k samples.
-    The SGPI's smax(L, w) = (L + w + sqrt((w - L)^2 + eps^2)) / 2 moves the gap d = w - L by
-    eps^2 / (4 d) a sample, d ~ eps sqrt(k / 2): the same growth for eps = 2 q / sqrt(pi).
-
-    Parameters
-    ----------
-    q_std : float
-        The operators' process noise std per sample [operator units], > 0.
-
-    Returns
-    -------
-    float
-        eps [operator units].
-    """
-    q = check_number("q_std", q_std)
-    if q <= 0:
-        raise ValueError(f"q_std must be > 0, got {q_std!r}")
-    return 2.0 * q / math.sqrt(math.pi)
-
-
 def held_input_drift(u, seeds=range(20), eps_values=(), preset=None, noise=None) -> dict:
     """The paper plant's true stiffness under an open-loop input: the mean over noise seeds beside
     the noise-free model's trajectories.
@@ -194,7 +171,6 @@ def held_input_drift(u, seeds=range(20), eps_values=(), preset=None, noise=None)
         {"t" [s], "mean", "sd" (N,) [N/m] of the true stiffness over the seeds, "noise_free":
         {eps: (N,) [N/m]} from the plant's own eps and each of eps_values}.
     """
-    from ..estimation import NoiseSpec
     from ..models.statespace import StateSpaceModel
     from ..params import PAPER
 
@@ -212,3 +188,67 @@ def held_input_drift(u, seeds=range(20), eps_values=(), preset=None, noise=None)
         m = StateSpaceModel(dataclasses.replace(preset, eps=float(eps)))
         free[float(eps)] = PaperPlant(m, None).simulate(u).x[:, 1:] @ p
     return {"t": runs[0].t, "mean": ys.mean(axis=0), "sd": ys.std(axis=0), "noise_free": free}
+
+
+# Paper mode's noise, one part at a time: (process std on T [degC], on each operator [-]) with the
+# sensors' noise of R_c as printed (PAPER_R_STD: 0.25 degC, 0.25 N/m) in every variant.
+PAPER_R_STD = 0.25
+NOISE_PARTS = {"sensors": (0.0, 0.0), "sensors + temperature": (PAPER_Q_STD[0], 0.0),
+               "sensors + operators": (0.0, PAPER_Q_STD[1]), "all (Table 5)": PAPER_Q_STD}
+
+
+def noise_parts(seeds=range(10), parts=None, scenario: Scenario | None = None, oracle=None,
+                compiled: bool = False, tuning: dict | None = None) -> dict:
+    """Table 5 in paper mode with the process noise taken apart: which part costs which controller.
+
+    Every variant runs the stored paper-mode tunings, unchanged, on the paper plant whose process
+    noise is only the part named (the filter told the same), the sensors' noise always on.
+
+    Parameters
+    ----------
+    seeds : iterable of int
+        The plant's noise seeds.
+    parts : iterable of str, optional
+        Keys of NOISE_PARTS (default all).
+    scenario : Scenario, optional
+        The staircase (default Table 5's, 40 s levels).
+    oracle : sma_lab.control.oracle.OracleSettings, optional
+        Run the Oracle on every seed too.
+    compiled : bool
+        The MPCs' functions as compiled machine code (the same inputs, less time).
+    tuning : dict, optional
+        A paper-mode tuning document (sma_lab.tuning_protocol) for every variant (default: the
+        stored one).
+
+    Returns
+    -------
+    dict
+        {part: {controller: {"rmse", "rmse_ci95", "steady_error", "limit_cycle_pp" (the worst
+        step's mean over seeds), "input_tv"} [N/m, A^2]}, with "oracle_gap" {controller: its
+        average RMSE minus the Oracle's [N/m]} when the Oracle ran}.
+    """
+    seeds = list(seeds)
+    if not seeds:
+        raise ValueError("noise_parts needs at least one seed")
+    parts = list(NOISE_PARTS) if parts is None else list(parts)
+    unknown = [p for p in parts if p not in NOISE_PARTS]
+    if unknown:
+        raise ValueError(f"unknown noise part(s) {unknown}: choose from {list(NOISE_PARTS)}")
+    r_T = r_y = PAPER_R_STD
+    out = {}
+    for part in parts:
+        q_T, q_w = NOISE_PARTS[part]
+        setup = paper_setup(NoiseSpec.from_std(q_T, q_w, r_T, r_y))
+        doc = stored_tuning(paper_setup()) if tuning is None else tuning  # the same in every variant
+        res = compare(setup, scenario or setup.scenario(40.0), seeds=seeds, tuning=doc, oracle=oracle,
+                      oracle_seeds=len(seeds) if oracle is not None else 0, compiled=compiled)
+        row = {}
+        for name, m in res["metrics"].items():
+            a = m["average"]
+            row[name] = {"rmse": a["rmse"], "rmse_ci95": m.get("rmse_ci95"),
+                         "steady_error": a["steady_error"], "input_tv": a["input_tv"],
+                         "limit_cycle_pp": max(s["limit_cycle_pp"] for s in m["steps"])}
+        if "oracle_gap" in res:
+            row["oracle_gap"] = {n: g["rmse_minus_oracle"] for n, g in res["oracle_gap"].items()}
+        out[part] = row
+    return out
