@@ -662,9 +662,10 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
         over seeds, with rmse_ci95 [N/m], seeds, rmse_seeds and per step and in the average
         limit_cycle_pp_max, the worst seed's [N/m]}, "pid_tuning", "tuning_source",
         "seeds", "records_by_seed", "mpc_settings" (the EKF-MPC's settings as it ran, bounds
-        resolved); with the Oracle also metrics["Oracle"], "oracle" (its
-        settings, seeds, evaluations, wall time) and "oracle_gap" {name: controller minus Oracle
-        average RMSE [N/m] over the Oracle's seeds, with its t interval}}.
+        resolved), "mpc_model_eps" (the SGPI smoothing of its model); with the Oracle also
+        metrics["Oracle"], "oracle" (its settings, seeds, evaluations, wall time) and "oracle_gap"
+        {name: controller minus Oracle average RMSE [N/m] over the Oracle's seeds, with its t
+        interval}}.
     """
     import time
 
@@ -694,6 +695,8 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
            "metrics": {n: _aggregate([m[n] for m in per_seed_metrics]) for n in ctrls}}
     if "EKF-MPC" in ctrls:  # what the EKF-MPC ran with (defaults, the stored tuning's knobs, bounds)
         out["mpc_settings"] = dict(ctrls["EKF-MPC"].settings.__dict__)
+        # and its model's smoothing, which a tuning may choose (tuning_protocol.structures_for)
+        out["mpc_model_eps"] = float(ctrls["EKF-MPC"].base_model.eps)
     if oracle is not None:
         from .control.oracle import oracle_run
         from .sweep import _t_interval
@@ -830,7 +833,7 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
         {"levels", "controllers" (the control schema, the Oracle included), "mpc_failures" (the
         EKF-MPC's failed solves over all seeds), "mpc_solve_ms", "identification", "scenario",
         "pid", "seeds", "tuning", "mpc_settings" (the EKF-MPC's settings as it ran: the stored
-        tuning's R and tail), "oracle"}.
+        tuning's R and tail), "mpc_model_eps" (its model's SGPI smoothing), "oracle"}.
     """
     from ._checks import check_int
 
@@ -854,4 +857,4 @@ def compare_summary(params: RigParams = DEFAULT_RIG, seed: int = 0, quick: bool 
             "scenario": {"step_s": scenario.step_s, "Ts": scenario.Ts, "seed": seed, "quick": bool(quick)},
             "pid": {"Ku": tun.Ku, "Pu_s": tun.Pu, "Kp": tun.gains.Kp, "Ti_s": tun.gains.Ti},
             "seeds": seeds, "tuning": res["tuning_source"], "mpc_settings": res["mpc_settings"],
-            "oracle": oracle_rows(res)}
+            "mpc_model_eps": res["mpc_model_eps"], "oracle": oracle_rows(res)}

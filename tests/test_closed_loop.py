@@ -229,6 +229,7 @@ def test_reproduce_section_writes_the_contract_keys_and_figures(tmp_path):
         assert (tmp_path / f"control_figure12_{mode}.png").stat().st_size > 0
         # the settings the EKF-MPC ran with (the stored tuning's move weight), not MPCSettings' class defaults
         assert res["details"][mode]["mpc_settings"]["weights"] == "normalised"
+        assert res["details"][mode]["mpc_model_eps"] > 0  # the smoothing of its model
     import json
 
     json.dumps(res, allow_nan=False)  # strict JSON

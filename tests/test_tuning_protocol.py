@@ -252,6 +252,8 @@ def test_compare_uses_the_stored_tuning_and_reports_seeds_intervals_and_the_orac
     assert res["mpc_settings"]["R"] == ch["R"] and res["mpc_settings"]["tail_tau"] == ch["tail_tau"]
     # a structure's steady-state weight reaches the controller (the pipeline's where it has none)
     assert res["mpc_settings"]["Q_terminal"] == ch.get("Q_terminal", pl.MPC_SETTINGS.Q_terminal)
+    # and on the model the stored structure chose (its smoothing), reported beside the settings
+    assert res["mpc_model_eps"] == ch.get("eps", setup.preset.eps)
     table = pl.control_table(res["metrics"])
     assert set(table) == {"EKF-MPC", "PID", "Feedforward", "Oracle"}
     keys = {"from", "to", "overshoot_pct", "settling_s", "rmse", "steady_error", "input_tv", "limit_cycle_pp"}

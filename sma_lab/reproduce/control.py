@@ -66,7 +66,7 @@ def reproduce_section(out_dir, quick: bool, compiled: bool = False) -> dict:
                        "wall_s": {n: round(r.wall_s, 3) for n, r in res["records"].items()},
                        "section_wall_s": round(time.perf_counter() - t0, 1),
                        "oracle": oracle_rows(res),
-                       "mpc_settings": res["mpc_settings"],
+                       "mpc_settings": res["mpc_settings"], "mpc_model_eps": res["mpc_model_eps"],
                        **{k: float(v) for k, v in setup.extra.items()}}
         scenarios[mode] = scenario
         save_figure12(res["records"], out_dir / f"control_figure12_{mode}.png", f"{mode} plant")
