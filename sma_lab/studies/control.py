@@ -235,11 +235,11 @@ def noise_parts(seeds=range(10), parts=None, scenario: Scenario | None = None, o
     if unknown:
         raise ValueError(f"unknown noise part(s) {unknown}: choose from {list(NOISE_PARTS)}")
     r_T = r_y = PAPER_R_STD
+    doc = stored_tuning(paper_setup()) if tuning is None else tuning  # the same in every variant
     out = {}
     for part in parts:
         q_T, q_w = NOISE_PARTS[part]
         setup = paper_setup(NoiseSpec.from_std(q_T, q_w, r_T, r_y))
-        doc = stored_tuning(paper_setup()) if tuning is None else tuning  # the same in every variant
         res = compare(setup, scenario or setup.scenario(40.0), seeds=seeds, tuning=doc, oracle=oracle,
                       oracle_seeds=len(seeds) if oracle is not None else 0, compiled=compiled)
         row = {}
