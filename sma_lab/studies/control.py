@@ -191,8 +191,7 @@ def held_input_drift(u, seeds=range(20), eps_values=(), preset=None, noise=None)
 
 
 # Paper mode's noise, one part at a time: (process std on T [degC], on each operator [-]) with the
-# sensors' noise of R_c as printed (PAPER_R_STD: 0.25 degC, 0.25 N/m) in every variant.
-PAPER_R_STD = 0.25
+# sensors' noise of R_c as printed (NoiseSpec.paper(): 0.25 degC, 0.25 N/m) in every variant.
 NOISE_PARTS = {"sensors": (0.0, 0.0), "sensors + temperature": (PAPER_Q_STD[0], 0.0),
                "sensors + operators": (0.0, PAPER_Q_STD[1]), "all (Table 5)": PAPER_Q_STD}
 
@@ -234,7 +233,7 @@ def noise_parts(seeds=range(10), parts=None, scenario: Scenario | None = None, o
     unknown = [p for p in parts if p not in NOISE_PARTS]
     if unknown:
         raise ValueError(f"unknown noise part(s) {unknown}: choose from {list(NOISE_PARTS)}")
-    r_T = r_y = PAPER_R_STD
+    r_T, r_y = np.sqrt(np.diag(NoiseSpec.paper().R))
     doc = stored_tuning(paper_setup()) if tuning is None else tuning  # the same in every variant
     out = {}
     for part in parts:

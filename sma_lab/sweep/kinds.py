@@ -152,16 +152,13 @@ def make_controller(p: dict, setup, tuning=None, compiled: bool = False):
     """
     from dataclasses import replace
 
-    from ..control.ekf_mpc import EKFMPC
     from ..control.feedforward import FeedforwardController
     from ..control.pid import PIDGains, StiffnessPID
-    from ..models.statespace import StateSpaceModel
     from ..pipeline import MPC_SETTINGS as pl_settings
-    from ..pipeline import mpc_defaults, mpc_noise
+    from ..pipeline import make_ekf_mpc
 
     name = p["controller"]
     if name in MPC_CONTROLLERS:
-        model = StateSpaceModel(replace(setup.preset, eps=p["eps"]))
         settings = pl_settings.with_(Np=p["Np"], Nc=p["Nc"], Q=p["Q"], R=p["R"], Q_terminal=p["Q_terminal"],
                                      tail_tau=p["tail_tau"],
                                      hold_weight=p["hold_weight"], target_weight=p["target_weight"],
@@ -170,13 +167,11 @@ def make_controller(p: dict, setup, tuning=None, compiled: bool = False):
                                      move_l1=p["move_l1"], tol=p["tol"],
                                      weights=p.get("weights", "normalised"), compiled=compiled)
         solver = "ipopt" if name == "EKF-MPC" else "rti"
-        kw = mpc_defaults(setup, settings, solver=solver)
-        for knob in ("disturbance", "q_d", "drive", "q_w_scale"):
-            if p.get(knob) is not None:
-                kw[knob] = p[knob]
-        # the pipeline's filter noise (pipeline.mpc_noise: on a rig with a disturbance state, R_a is the
-        # sensors' noise, not the identification residuals): the controller compare() scores
-        return EKFMPC(model, mpc_noise(setup, kw["disturbance"]), kw.pop("settings"), setup.limits, **kw)
+        given = {k: p[k] for k in ("disturbance", "q_d", "drive", "q_w_scale") if p.get(k) is not None}
+        # the pipeline's EKF-MPC (its filter noise from pipeline.mpc_noise: on a rig with a
+        # disturbance state, R_a is the sensors' noise, not the identification residuals): the
+        # controller compare() scores
+        return make_ekf_mpc(setup, settings, eps=p["eps"], solver=solver, **given)
     if name == "Feedforward":
         from ..tuning_protocol import feedforward_options
 
