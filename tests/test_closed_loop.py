@@ -374,3 +374,40 @@ def test_paper_modes_noise_taken_apart_the_operators_noise_is_what_keeps_every_h
         noise_parts([0], ["wind"], sc)
     with pytest.raises(ValueError, match="seed"):
         noise_parts([], None, sc)
+
+
+def test_paper_modes_held_levels_knowing_the_noise_to_come_holds_them_still_knowing_the_state_does_not():
+    """held_level_limit: on the same plant and noise the stored controllers and the true-state MPC
+    let a held level wander by more than 1 N/m; the full-information input keeps it within a few
+    tenths. The causal controllers lack the noise to come, not the plant's authority."""
+    from sma_lab.loop import Scenario
+    from sma_lab.studies.control import held_level_limit
+
+    out = held_level_limit([0], Scenario((80.62, 110.0), 25.0))
+    assert out["seeds"] == [0]
+    assert set(out["records"]) == {"EKF-MPC", "PID", "Feedforward", "true-state MPC", "full information"}
+    fi = out["full information"]
+    assert fi["limit_cycle_pp"] < 0.5 and fi["steady_error"] < 0.2
+    for name in ("EKF-MPC", "PID", "true-state MPC"):
+        assert out[name]["limit_cycle_pp"] > 1.0 > 0.5 > fi["limit_cycle_pp"], name
+        assert out[name]["rmse"] > fi["rmse"], name
+    with pytest.raises(ValueError, match="seed"):
+        held_level_limit([], Scenario((80.62, 110.0), 25.0))
+
+
+def test_paper_modes_hold_tradeoff_buys_stillness_with_input_movement():
+    """hold_tradeoff: a lighter du weight moves the EKF-MPC's input more and holds its levels closer."""
+    from sma_lab.loop import Scenario
+    from sma_lab.studies.control import hold_tradeoff
+
+    sc = Scenario((80.0, 110.0), 25.0)
+    out = hold_tradeoff(R_values=(0.5, 5e-4), kp_scales=(1.0,), seeds=[101], scenario=sc, true_state=True)
+    assert set(out) == {"EKF-MPC", "PID", "true-state MPC"}
+    assert out["PID"][0]["kp_scale"] == 1.0
+    for name in ("EKF-MPC", "true-state MPC"):
+        heavy, light = out[name]
+        assert (heavy["R"], light["R"]) == (0.5, 5e-4)
+        assert light["input_tv"] > 3 * heavy["input_tv"], name
+        assert light["steady_error"] < heavy["steady_error"], name
+    with pytest.raises(ValueError, match="seed"):
+        hold_tradeoff(seeds=[], scenario=sc)

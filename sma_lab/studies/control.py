@@ -190,6 +190,16 @@ def held_input_drift(u, seeds=range(20), eps_values=(), preset=None, noise=None)
     return {"t": runs[0].t, "mean": ys.mean(axis=0), "sd": ys.std(axis=0), "noise_free": free}
 
 
+def _row(m: dict) -> dict:
+    """One row of a seeds' summary (pipeline._aggregate): the averages, the RMSE's interval, the
+    worst level's limit cycle (its mean over the seeds) and the worst seed-level's [N/m]."""
+    a = m["average"]
+    lc = max(s["limit_cycle_pp"] for s in m["steps"])
+    return {"rmse": a["rmse"], "rmse_ci95": m.get("rmse_ci95"), "rmse_seeds": m.get("rmse_seeds"),
+            "steady_error": a["steady_error"], "input_tv": a["input_tv"], "limit_cycle_pp": lc,
+            "limit_cycle_pp_max": a.get("limit_cycle_pp_max", lc)}
+
+
 # Paper mode's noise, one part at a time: (process std on T [degC], on each operator [-]) with the
 # sensors' noise of R_c as printed (NoiseSpec.paper(): 0.25 degC, 0.25 N/m) in every variant.
 NOISE_PARTS = {"sensors": (0.0, 0.0), "sensors + temperature": (PAPER_Q_STD[0], 0.0),
@@ -222,8 +232,9 @@ def noise_parts(seeds=range(10), parts=None, scenario: Scenario | None = None, o
     Returns
     -------
     dict
-        {part: {controller: {"rmse", "rmse_ci95", "steady_error", "limit_cycle_pp" (the worst
-        step's mean over seeds), "input_tv"} [N/m, A^2]}, with "oracle_gap" {controller: its
+        {part: {controller: {"rmse", "rmse_ci95", "rmse_seeds", "steady_error", "limit_cycle_pp"
+        (the worst step's mean over seeds), "limit_cycle_pp_max" (the worst seed-level),
+        "input_tv"} [N/m, A^2]}, with "oracle_gap" {controller: its
         average RMSE minus the Oracle's [N/m]} when the Oracle ran}.
     """
     seeds = list(seeds)
@@ -241,13 +252,154 @@ def noise_parts(seeds=range(10), parts=None, scenario: Scenario | None = None, o
         setup = paper_setup(NoiseSpec.from_std(q_T, q_w, r_T, r_y))
         res = compare(setup, scenario or setup.scenario(40.0), seeds=seeds, tuning=doc, oracle=oracle,
                       oracle_seeds=len(seeds) if oracle is not None else 0, compiled=compiled)
-        row = {}
-        for name, m in res["metrics"].items():
-            a = m["average"]
-            row[name] = {"rmse": a["rmse"], "rmse_ci95": m.get("rmse_ci95"),
-                         "steady_error": a["steady_error"], "input_tv": a["input_tv"],
-                         "limit_cycle_pp": max(s["limit_cycle_pp"] for s in m["steps"])}
+        row = {name: _row(m) for name, m in res["metrics"].items()}
         if "oracle_gap" in res:
             row["oracle_gap"] = {n: g["rmse_minus_oracle"] for n, g in res["oracle_gap"].items()}
         out[part] = row
+    return out
+
+
+def held_level_limit(seeds=range(10), scenario: Scenario | None = None, oracle=None, compiled: bool = False,
+                     tuning: dict | None = None, fi_settings=None, progress: bool = False) -> dict:
+    """Paper mode's Table 5 beside three bounds: what knowing the state and the noise to come is worth.
+
+    Per seed the stored controllers run (compare), then the stored EKF-MPC's optimiser fed the
+    plant's true state (sma_lab.control.true_state: the truth now, the noise to come unknown) and
+    the full-information input (sma_lab.control.full_information: every sample's input optimised
+    with the noise to come known, level by level), with the Oracle (its piecewise-constant search
+    with a hold) where ``oracle`` is given.
+
+    Parameters
+    ----------
+    seeds : iterable of int
+        The plant's noise seeds.
+    scenario : Scenario, optional
+        The staircase (default Table 5's, 40 s levels).
+    oracle : sma_lab.control.oracle.OracleSettings, optional
+        Run the Oracle on every seed too.
+    compiled : bool
+        The MPCs' functions as compiled machine code (the same inputs, less time).
+    tuning : dict, optional
+        A paper-mode tuning document (default: the stored one).
+    fi_settings : sma_lab.control.full_information.FullInfoSettings, optional
+        The full-information NLP's options.
+    progress : bool
+        A tqdm bar over the seeds.
+
+    Returns
+    -------
+    dict
+        {row: {"rmse" (mean over seeds), "rmse_ci95", "rmse_seeds", "steady_error" (mean),
+        "limit_cycle_pp" (the worst level's mean over seeds), "limit_cycle_pp_max" (the worst
+        seed-level), "input_tv" (mean per step)} [N/m, A^2]} for the
+        controllers, "true-state MPC", "full information" and "Oracle" (when run); "seeds";
+        "records": {row: sma_lab.loop.LoopRecord} of the first seed (the Oracle's is not a run).
+    """
+    from tqdm.auto import tqdm
+
+    from ..control.full_information import full_information_run
+    from ..control.true_state import TrueStateMPC
+    from ..pipeline import _aggregate, reseeded, tuned_controllers
+
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("held_level_limit needs at least one seed")
+    setup = paper_setup()
+    doc = stored_tuning(setup) if tuning is None else tuning
+    scenario = scenario or setup.scenario(40.0)
+    res = compare(setup, scenario, seeds=seeds, tuning=doc, oracle=oracle,
+                  oracle_seeds=len(seeds) if oracle is not None else 0, compiled=compiled)
+    per_seed = {"true-state MPC": [], "full information": []}
+    first = dict(res["records_by_seed"][0])
+    for s, recs in tqdm(list(zip(seeds, res["records_by_seed"], strict=True)), desc="seeds",
+                        disable=not progress, leave=False):
+        factory = reseeded(setup, s)
+        plant = factory()
+        mpc = tuned_controllers(setup, doc, compiled=compiled)[0]["EKF-MPC"]
+        ts = run(TrueStateMPC(mpc, plant), plant, scenario)
+        fi = full_information_run(factory, recs, fi_settings)["record"]
+        if s == seeds[0]:
+            first.update({"true-state MPC": ts, "full information": fi})
+        per_seed["true-state MPC"].append(ts.metrics())
+        per_seed["full information"].append(fi.metrics())
+    rows = dict(res["metrics"])
+    rows.update({name: _aggregate(ms) for name, ms in per_seed.items()})
+    out = {name: _row(m) for name, m in rows.items()}
+    out["seeds"], out["records"] = seeds, first
+    return out
+
+
+HOLD_KEYS = ("rmse", "steady_error", "limit_cycle_pp", "limit_cycle_pp_max", "input_tv")
+
+
+def hold_tradeoff(R_values=(0.5, 0.05, 5e-3, 5e-4, 5e-5), kp_scales=(1.0, 2.0, 4.0), seeds=None,
+                  scenario: Scenario | None = None, compiled: bool = False, tuning: dict | None = None,
+                  true_state: bool = False, progress: bool = False) -> dict:
+    """Paper mode: how still a held level gets for how much input movement, per controller knob.
+
+    The stored EKF-MPC with its du weight R replaced, and the stored PI with its gain Kp scaled
+    (Ti kept), each on the tuning staircase and seeds (sma_lab.tuning_protocol: not Table 5's),
+    the stored controllers otherwise unchanged; with ``true_state`` the EKF-MPC's optimiser fed
+    the plant's true state too (sma_lab.control.true_state), for each R. Under paper mode's
+    process noise a held level is held only by moving the input against the noise every sample;
+    this maps what each knob buys.
+
+    Parameters
+    ----------
+    R_values : iterable of float
+        The EKF-MPC's du weights (normalised, MPCSettings.R) [-].
+    kp_scales : iterable of float
+        Factors on the stored PI's Kp [-].
+    seeds : iterable of int, optional
+        The plant's noise seeds (default sma_lab.tuning_protocol.TUNING_SEEDS).
+    scenario : Scenario, optional
+        The staircase (default the tuning staircase, sma_lab.tuning_protocol.tuning_scenario).
+    compiled : bool
+        The MPC's functions as compiled machine code.
+    tuning : dict, optional
+        A paper-mode tuning document (default: the stored one).
+    true_state : bool
+        Run the true-state MPC at each R as well.
+    progress : bool
+        A tqdm bar over the points.
+
+    Returns
+    -------
+    dict
+        {"EKF-MPC": [{"R", "rmse", "steady_error", "limit_cycle_pp" (the worst level's mean over
+        seeds), "limit_cycle_pp_max" (the worst seed-level), "input_tv" (mean per step)}, ...],
+        "PID": [{"kp_scale", ...}, ...], and "true-state MPC" as "EKF-MPC" with ``true_state``}
+        [N/m, A^2].
+    """
+    from tqdm.auto import tqdm
+
+    from .. import sweep
+    from ..control.true_state import TrueStateMPC
+    from ..pipeline import _aggregate, reseeded
+    from ..tuning_protocol import TUNING_SEEDS, tuning_scenario
+
+    setup = paper_setup()
+    doc = stored_tuning(setup) if tuning is None else tuning
+    seeds = [int(s) for s in (TUNING_SEEDS if seeds is None else seeds)]
+    if not seeds:
+        raise ValueError("hold_tradeoff needs at least one seed")
+    scenario = scenario or tuning_scenario(setup)
+    chosen = {c: r["chosen"] for c, r in doc["controllers"].items()}
+    points = [("EKF-MPC", "R", float(R), {**chosen["EKF-MPC"], "R": float(R)}) for R in R_values]
+    points += [("PID", "kp_scale", float(s), {**chosen["PID"], "kp_scale": float(s)}) for s in kp_scales]
+    if true_state:
+        points += [("true-state MPC", "R", float(R), {**chosen["EKF-MPC"], "R": float(R)}) for R in R_values]
+    out: dict = {name: [] for name, *_ in points}
+
+    def one_run(name, p, seed):
+        plant = reseeded(setup, seed)()
+        ctrl = sweep.make_controller(p, setup, compiled=compiled)
+        return run(TrueStateMPC(ctrl, plant) if name == "true-state MPC" else ctrl, plant, scenario).metrics()
+
+    for name, knob, value, point in tqdm(points, desc="points", disable=not progress, leave=False):
+        kind = "EKF-MPC" if name == "true-state MPC" else name
+        p = sweep._resolve(sweep.KINDS["closed_loop"], {"plant": "paper", "controller": kind, **point},
+                           "hold_tradeoff", set())
+        row = _row(_aggregate([one_run(name, p, s) for s in seeds]))
+        out[name].append({knob: value, **{k: row[k] for k in HOLD_KEYS}})
     return out

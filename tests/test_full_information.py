@@ -1,0 +1,77 @@
+"""The full-information limit (sma_lab.control.full_information): every sample's input optimised
+with the paper plant's state and noise to come known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sma_lab import pipeline as pl
+from sma_lab.control.full_information import FullInfoSettings, full_information_run
+from sma_lab.control.pid import PIDGains, StiffnessPID
+from sma_lab.loop import Scenario, run
+from sma_lab.params import PAPER
+from sma_lab.plants.paper import PaperPlant
+from sma_lab.plants.rig import DEFAULT_RIG, Rig
+
+SCN = Scenario(levels=(80.62, 100.0, 92.0), step_s=15.0)  # a heating step and a cooling one, 15 s held
+
+
+def _records(seed: int) -> tuple:
+    setup = pl.paper_setup()
+    factory = pl.reseeded(setup, seed)
+    pid = StiffnessPID(PIDGains(0.044, 1.5), setup.preset.thermal.Ts, setup.limits)
+    recs = {"PI": run(pid, factory(), SCN)}
+    held = np.full(recs["PI"].u.size, float(np.mean(recs["PI"].u)))
+
+    class Held:
+        name = "held"
+
+        def __init__(self):
+            self.k = 0
+
+        def reset(self):
+            self.k = 0
+
+        def step(self, reading, y_ref):
+            self.k += 1
+            return float(held[self.k - 1]), {}
+
+    recs["held"] = run(Held(), factory(), SCN)
+    return factory, recs
+
+
+def test_its_replay_is_the_nlps_and_it_holds_the_noisy_levels_far_stiller_than_feedback():
+    factory, recs = _records(seed=4)
+    res = full_information_run(factory, recs)  # raises if the replay is not what the NLP predicted
+    rec, m = res["record"], res["metrics"]
+    assert [lv["status"] for lv in res["levels"]].count("start kept") == 0
+    for lv in res["levels"]:
+        assert lv["sse"] <= lv["sse_start"]
+    # the first level starts where every run starts: the optimum can be no worse than either run there
+    n = SCN.samples_per_level
+    def sse(y):
+        return np.sum((y[1:n + 1] - SCN.levels[0]) ** 2)
+
+    for r in recs.values():
+        assert sse(rec.y_true) <= sse(r.y_true)
+    assert np.all((rec.u >= 0.0) & (rec.u <= 1.0))
+    # the operators' random walk moves a level the PI holds by more than 1 N/m; knowing it in
+    # advance, the input cancels it to a few tenths
+    pi = recs["PI"].metrics()
+    for mine, theirs in zip(m["steps"], pi["steps"], strict=True):
+        assert mine["limit_cycle_pp"] < 0.5 < 1.0 < theirs["limit_cycle_pp"]
+        assert mine["steady_error"] < theirs["steady_error"]
+
+
+def test_it_refuses_a_plant_that_is_not_the_model_and_bad_settings():
+    rig = Rig(DEFAULT_RIG, seed=0)
+    _, recs = _records(seed=0)
+    with pytest.raises(ValueError, match="PaperPlant"):
+        full_information_run(lambda: rig, recs)
+    with pytest.raises(ValueError, match="at least one"):
+        full_information_run(lambda: PaperPlant(PAPER), {})
+    with pytest.raises(ValueError, match="tol"):
+        FullInfoSettings(tol=0.0)
+    with pytest.raises(ValueError, match="homotopy_eps"):
+        FullInfoSettings(homotopy_eps=-1.0)
