@@ -75,3 +75,30 @@ def test_it_refuses_a_plant_that_is_not_the_model_and_bad_settings():
         FullInfoSettings(tol=0.0)
     with pytest.raises(ValueError, match="homotopy_eps"):
         FullInfoSettings(homotopy_eps=-1.0)
+
+
+def test_a_ctrl_c_while_ipopt_iterates_stops_the_solve():
+    """IPOPT on a 40 s level runs for seconds; CasADi would turn a Ctrl-C there into a failed solve
+    (sma_lab._signals): it must come out as a KeyboardInterrupt instead."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from sma_lab.control.full_information import solve_level
+    from sma_lab.plants.batch import PaperBatch
+
+    plant = PaperPlant(PAPER, seed=2)
+    plant.reset()
+    batch = PaperBatch(plant, 401)
+
+    def interrupt():
+        time.sleep(0.5)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=interrupt, daemon=True).start()
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        solve_level(batch, 120.0, np.zeros(400),
+                    FullInfoSettings(tol=1e-14, max_iter=100000, homotopy_eps=None))
+    assert time.perf_counter() - t0 < 30

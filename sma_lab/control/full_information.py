@@ -23,12 +23,14 @@ plant cannot do. Only for a PaperPlant, whose state and step are the model's.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from .._checks import check_int, check_number
+from .._signals import call_solver, deferred_signals, pending
 from ..loop import LoopRecord, run
 from ..plants.batch import PaperBatch
 from ..plants.paper import PaperPlant, batch_step
@@ -85,29 +87,69 @@ def _states(model, x0: np.ndarray, omega: np.ndarray, u: np.ndarray) -> np.ndarr
     return X
 
 
-def _nlp(model, x0: np.ndarray, omega: np.ndarray, y_ref: float, u0: np.ndarray, limits,
-         settings: FullInfoSettings) -> tuple:
-    """IPOPT on one level with ``model``'s step: (u (n,), return status, iterations)."""
+@functools.cache
+def _stop_on_signal():
+    """The class of IPOPT's iteration callback (built once casadi is imported, as everywhere here)."""
     import casadi as ca
 
-    n = omega.shape[0]
-    p = np.asarray(model.p, dtype=float)
-    opti = ca.Opti()
-    X, U = opti.variable(model.nx, n + 1), opti.variable(1, n)
-    opti.subject_to(X[:, 0] == x0)
-    opti.subject_to(X[:, 1:] == model.casadi().F.map(n)(X[:, :-1], U) + ca.DM(omega.T))
-    opti.subject_to(opti.bounded(limits.u_min, U, limits.u_max))
-    opti.minimize(ca.sumsqr(ca.mtimes(ca.DM(p).T, X[1:, 1:]) - y_ref))
-    opti.set_initial(X, _states(model, x0, omega, u0))
-    opti.set_initial(U, u0[None, :])
-    opti.solver("ipopt", {"print_time": False},
-                {"print_level": 0, "sb": "yes", "tol": settings.tol, "max_iter": settings.max_iter})
-    try:
-        opti.solve()
-    except RuntimeError:  # not converged: its last iterate is still judged by the caller
-        pass
-    stats = opti.stats()
-    u = np.clip(np.asarray(opti.debug.value(U), dtype=float).reshape(n), limits.u_min, limits.u_max)
+    class StopOnSignal(ca.Callback):
+        """IPOPT's iteration callback: stop (a nonzero return) once a Ctrl-C or SIGTERM is held."""
+
+        def __init__(self, nz: int, ng: int):
+            ca.Callback.__init__(self)
+            self.nz, self.ng = nz, ng
+            self.construct("stop_on_signal", {})
+
+        def get_n_in(self):
+            return ca.nlpsol_n_out()
+
+        def get_n_out(self):
+            return 1
+
+        def get_name_in(self, i):
+            return ca.nlpsol_out(i)
+
+        def get_name_out(self, i):
+            return "ret"
+
+        def get_sparsity_in(self, i):
+            sizes = {"f": 1, "x": self.nz, "lam_x": self.nz, "g": self.ng, "lam_g": self.ng}
+            n = sizes.get(ca.nlpsol_out(i), 0)
+            return ca.Sparsity.dense(n, 1) if n else ca.Sparsity(0, 0)
+
+        def eval(self, arg):
+            return [1 if pending() else 0]
+
+    return StopOnSignal
+
+
+def _nlp(model, x0: np.ndarray, omega: np.ndarray, y_ref: float, u0: np.ndarray, limits,
+         settings: FullInfoSettings) -> tuple:
+    """IPOPT on one level with ``model``'s step: (u (n,), return status, iterations).
+
+    Multiple shooting: z = [vec(X) (nx, n + 1), u (n,)], X[:, 0] fixed to x0 by its bounds, the
+    step X[:, k+1] = F(X[:, k], u_k) + omega_k as equality constraints. Built inside
+    deferred_signals and solved through call_solver, so a Ctrl-C while IPOPT iterates stops the
+    run instead of ending as a failed solve (sma_lab._signals); a level's solve can take half a
+    minute, so the iteration callback ends it at the next iteration once a signal is held."""
+    import casadi as ca
+
+    n, nx = omega.shape[0], model.nx
+    with deferred_signals():
+        X, U = ca.MX.sym("X", nx, n + 1), ca.MX.sym("U", 1, n)
+        g = ca.vec(X[:, 1:] - model.casadi().F.map(n)(X[:, :-1], U) - ca.DM(omega.T))
+        f = ca.sumsqr(ca.mtimes(ca.DM(np.asarray(model.p, dtype=float)).T, X[1:, 1:]) - y_ref)
+        stop = _stop_on_signal()(nx * (n + 1) + n, nx * n)  # referenced until the solve returns
+        solver = ca.nlpsol("full_information", "ipopt", {"x": ca.veccat(X, U), "f": f, "g": g},
+                           {"print_time": False, "iteration_callback": stop,
+                            "ipopt": {"print_level": 0, "sb": "yes", "tol": settings.tol,
+                                      "max_iter": settings.max_iter}})
+    lbx = np.r_[x0, np.full(nx * n, -np.inf), np.full(n, limits.u_min)]
+    ubx = np.r_[x0, np.full(nx * n, np.inf), np.full(n, limits.u_max)]
+    z0 = np.r_[_states(model, x0, omega, u0).ravel(order="F"), u0]
+    sol, stats = call_solver(solver, x0=z0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+    # a solve that did not converge still has an iterate; the caller judges it on the plant's step
+    u = np.clip(np.asarray(sol["x"], dtype=float).ravel()[nx * (n + 1):], limits.u_min, limits.u_max)
     return u, str(stats.get("return_status", "unknown")), int(stats.get("iter_count", 0))
 
 

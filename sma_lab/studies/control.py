@@ -261,7 +261,7 @@ def noise_parts(seeds=range(10), parts=None, scenario: Scenario | None = None, o
 
 def held_level_limit(seeds=range(10), scenario: Scenario | None = None, oracle=None, compiled: bool = False,
                      tuning: dict | None = None, fi_settings=None, progress: bool = False) -> dict:
-    """Paper mode's Table 5 beside three bounds: what knowing the state and the noise to come is worth.
+    """Paper mode's Table 5 beside three diagnostics: what knowing the state and the noise to come is worth.
 
     Per seed the stored controllers run (compare), then the stored EKF-MPC's optimiser fed the
     plant's true state (sma_lab.control.true_state: the truth now, the noise to come unknown) and
@@ -293,7 +293,9 @@ def held_level_limit(seeds=range(10), scenario: Scenario | None = None, oracle=N
         "limit_cycle_pp" (the worst level's mean over seeds), "limit_cycle_pp_max" (the worst
         seed-level), "input_tv" (mean per step)} [N/m, A^2]} for the
         controllers, "true-state MPC", "full information" and "Oracle" (when run); "seeds";
-        "records": {row: sma_lab.loop.LoopRecord} of the first seed (the Oracle's is not a run).
+        "records": {row: sma_lab.loop.LoopRecord} of the first seed (the Oracle's is not a run);
+        "full_information_levels": per seed the full-information NLP's levels (status,
+        iterations, sse, sse_start, start_from: sma_lab.control.full_information_run).
     """
     from tqdm.auto import tqdm
 
@@ -310,14 +312,16 @@ def held_level_limit(seeds=range(10), scenario: Scenario | None = None, oracle=N
     res = compare(setup, scenario, seeds=seeds, tuning=doc, oracle=oracle,
                   oracle_seeds=len(seeds) if oracle is not None else 0, compiled=compiled)
     per_seed = {"true-state MPC": [], "full information": []}
-    first = dict(res["records_by_seed"][0])
+    first, fi_levels = dict(res["records_by_seed"][0]), []
     for s, recs in tqdm(list(zip(seeds, res["records_by_seed"], strict=True)), desc="seeds",
                         disable=not progress, leave=False):
         factory = reseeded(setup, s)
         plant = factory()
         mpc = tuned_controllers(setup, doc, compiled=compiled)[0]["EKF-MPC"]
         ts = run(TrueStateMPC(mpc, plant), plant, scenario)
-        fi = full_information_run(factory, recs, fi_settings)["record"]
+        fi_run = full_information_run(factory, recs, fi_settings)
+        fi = fi_run["record"]
+        fi_levels.append(fi_run["levels"])
         if s == seeds[0]:
             first.update({"true-state MPC": ts, "full information": fi})
         per_seed["true-state MPC"].append(ts.metrics())
@@ -325,7 +329,7 @@ def held_level_limit(seeds=range(10), scenario: Scenario | None = None, oracle=N
     rows = dict(res["metrics"])
     rows.update({name: _aggregate(ms) for name, ms in per_seed.items()})
     out = {name: _row(m) for name, m in rows.items()}
-    out["seeds"], out["records"] = seeds, first
+    out["seeds"], out["records"], out["full_information_levels"] = seeds, first, fi_levels
     return out
 
 
