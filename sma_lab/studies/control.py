@@ -342,7 +342,8 @@ def hold_tradeoff(R_values=(0.5, 0.05, 5e-3, 5e-4, 5e-5), kp_scales=(1.0, 2.0, 4
     """Paper mode: how still a held level gets for how much input movement, per controller knob.
 
     The stored EKF-MPC with its du weight R replaced, and the stored PI with its gain Kp scaled
-    (Ti kept), each on the tuning staircase and seeds (sma_lab.tuning_protocol: not Table 5's),
+    (Ti kept), each on the tuning staircase with the tuning seeds' numbers as plant seeds
+    (sma_lab.tuning_protocol; not Table 5's),
     the stored controllers otherwise unchanged; with ``true_state`` the EKF-MPC's optimiser fed
     the plant's true state too (sma_lab.control.true_state), for each R. Under paper mode's
     process noise a held level is held only by moving the input against the noise every sample;
