@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sma_lab import pipeline as pl
-from sma_lab.control.full_information import FullInfoSettings, full_information_run
+from sma_lab.control.full_information import FullInfoSettings, _Replay, full_information_run
 from sma_lab.control.pid import PIDGains, StiffnessPID
 from sma_lab.loop import Scenario, run
 from sma_lab.params import PAPER
@@ -23,21 +23,7 @@ def _records(seed: int) -> tuple:
     pid = StiffnessPID(PIDGains(0.044, 1.5), setup.preset.thermal.Ts, setup.limits)
     recs = {"PI": run(pid, factory(), SCN)}
     held = np.full(recs["PI"].u.size, float(np.mean(recs["PI"].u)))
-
-    class Held:
-        name = "held"
-
-        def __init__(self):
-            self.k = 0
-
-        def reset(self):
-            self.k = 0
-
-        def step(self, reading, y_ref):
-            self.k += 1
-            return float(held[self.k - 1]), {}
-
-    recs["held"] = run(Held(), factory(), SCN)
+    recs["held"] = run(_Replay(held), factory(), SCN)  # the PI's mean input, held throughout
     return factory, recs
 
 

@@ -175,9 +175,9 @@ def solve_level(batch: PaperBatch, y_ref: float, u0, settings: FullInfoSettings 
     Returns
     -------
     dict
-        {"u" (n,) [A^2], "sse" [(N/m)^2] of samples 1..n (sample 0 is the past's), "sse_start" of
-        u0, "status" IPOPT's return status on the plant's model (or "start kept"), "iterations"
-        (both stages)}.
+        {"u" (n,) [A^2], "y" (n + 1,) [N/m] the true stiffness it gives (sample 0 the present),
+        "sse" [(N/m)^2] of samples 1..n (sample 0 is the past's), "sse_start" of u0, "status"
+        IPOPT's return status on the plant's model (or "start kept"), "iterations" (both stages)}.
     """
     from dataclasses import replace
 
@@ -187,21 +187,22 @@ def solve_level(batch: PaperBatch, y_ref: float, u0, settings: FullInfoSettings 
     model, lim, omega = batch.model, batch.limits, batch.omega
     n = omega.shape[0]
     u0 = np.clip(np.asarray(u0, dtype=float).reshape(n), lim.u_min, lim.u_max)
-    p = np.asarray(model.p, dtype=float)
 
-    def sse(u):
-        return float(np.sum((p @ _states(model, batch.x0, omega, u)[1:, 1:] - y_ref) ** 2))
+    def judged(u):  # on the plant's own simulator: the stiffness a replay gives, and its SSE
+        y = batch.simulate(np.r_[u, 0.0])[0]
+        return y, float(np.sum((y[1:] - y_ref) ** 2))
 
-    sse0, u, iters = sse(u0), u0, 0
+    y0, sse0 = judged(u0)
+    u, iters = u0, 0
     h = settings.homotopy_eps
     if h is not None and h > model.preset.eps:
         u, _, iters = _nlp(StateSpaceModel(replace(model.preset, eps=h)), batch.x0, omega, y_ref, u0, lim,
                            settings)
     u, status, more = _nlp(model, batch.x0, omega, y_ref, u, lim, settings)
-    s = sse(u)
+    y, s = judged(u)
     if not s <= sse0:
-        u, s, status = u0, sse0, "start kept"
-    return {"u": u, "sse": s, "sse_start": sse0, "status": status, "iterations": iters + more}
+        u, y, s, status = u0, y0, sse0, "start kept"
+    return {"u": u, "y": y, "sse": s, "sse_start": sse0, "status": status, "iterations": iters + more}
 
 
 def full_information_run(plant_factory, records: dict, settings: FullInfoSettings | None = None,
@@ -242,9 +243,10 @@ def full_information_run(plant_factory, records: dict, settings: FullInfoSetting
         raise ValueError(f"the full-information limit needs a PaperPlant (its state and step are the "
                          f"model's), got a {type(plant).__name__}")
     rec0 = next(iter(records.values()))
-    y_ref, N = rec0.y_ref, rec0.t.size
-    starts = np.r_[0, np.nonzero(np.diff(y_ref))[0] + 1]
-    ends = np.r_[starts[1:], N]
+    scenario = _scenario_of(rec0)  # checked before any solve: the replay runs it
+    y_ref, N, L = rec0.y_ref, rec0.t.size, scenario.samples_per_level
+    starts = np.arange(0, N, L)
+    ends = starts + L
     t0 = time.perf_counter()
     plant.reset()
     u_all, levels, y_pred = np.zeros(N), [], np.empty(N)
@@ -255,12 +257,12 @@ def full_information_run(plant_factory, records: dict, settings: FullInfoSetting
         start = list(cand)[int(np.argmin(np.sum((Y[:, 1:] - y_ref[a]) ** 2, axis=1)))]
         res = solve_level(batch, float(y_ref[a]), cand[start], settings)
         u_all[a:b] = res["u"]
-        y_pred[a:b] = batch.simulate(np.r_[res["u"], 0.0])[0, :-1]
+        y_pred[a:b] = res["y"][:-1]
         keep = ("status", "iterations", "sse", "sse_start")
         levels.append({"start_from": start, **{k: res[k] for k in keep}})
         for u in res["u"]:
             plant.step(float(u))
-    rec: LoopRecord = run(_Replay(u_all), plant_factory(), _scenario_of(rec0))
+    rec: LoopRecord = run(_Replay(u_all), plant_factory(), scenario)
     if not np.allclose(rec.y_true, y_pred, atol=1e-6):
         raise RuntimeError("replaying the full-information input does not give the stiffness its NLP "
                            "predicted (the plant's noise was not read as it draws it)")

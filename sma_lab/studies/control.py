@@ -313,11 +313,11 @@ def held_level_limit(seeds=range(10), scenario: Scenario | None = None, oracle=N
                   oracle_seeds=len(seeds) if oracle is not None else 0, compiled=compiled)
     per_seed = {"true-state MPC": [], "full information": []}
     first, fi_levels = dict(res["records_by_seed"][0]), []
+    mpc = tuned_controllers(setup, doc, compiled=compiled)[0]["EKF-MPC"]  # reset by every run
     for s, recs in tqdm(list(zip(seeds, res["records_by_seed"], strict=True)), desc="seeds",
                         disable=not progress, leave=False):
         factory = reseeded(setup, s)
         plant = factory()
-        mpc = tuned_controllers(setup, doc, compiled=compiled)[0]["EKF-MPC"]
         ts = run(TrueStateMPC(mpc, plant), plant, scenario)
         fi_run = full_information_run(factory, recs, fi_settings)
         fi = fi_run["record"]
