@@ -5,8 +5,11 @@ plant's hidden state (Plant.true_state().x), which a controller must not. It tak
 replaces its filter's estimate by the truth at every sample, the disturbance states at zero and
 the thermocouple state at the true sensor temperature, and keeps everything else (the model, the
 cost, the solver and its warm start). The gap between it and the EKF-MPC is what estimation
-costs; the gap between it and the Oracle is what knowing the noise to come is worth, which no
-causal controller has (docs/control_scores.md, "Paper mode: what the estimate costs").
+costs. The gap between it and the Oracle is not all the noise to come: in paper mode a
+receding-horizon NLP over every input of its horizon on the same truth (sma_lab.control.preview,
+causal) comes within 0.04 N/m of the Oracle on Table 5 where this one is 0.18, so most of that
+gap is the optimiser's structure on the truth (docs/control_scores.md, "Paper mode: what the
+estimate costs" and "the causal frontier").
 
 Only for plants whose hidden state is the controller model's own [T, w_1..w_n] (paper mode: the
 plant *is* the model); a rig's physics has no such state.

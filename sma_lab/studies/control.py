@@ -408,3 +408,78 @@ def hold_tradeoff(R_values=(0.5, 0.05, 5e-3, 5e-4, 5e-5), kp_scales=(1.0, 2.0, 4
         row = _row(_aggregate([one_run(name, p, s) for s in seeds]))
         out[name].append({knob: value, **{k: row[k] for k in HOLD_KEYS}})
     return out
+
+
+# The causal frontier's default points: (preview [samples], R): the causal NLP at four du weights,
+# then one weight with 1, 3 and 10 samples of the noise known, and 10 samples at the heaviest weight.
+FRONTIER_POINTS = ((0, 1e-2), (0, 1e-3), (0, 1e-4), (0, 1e-6), (1, 1e-4), (3, 1e-4), (10, 1e-4), (10, 1e-2))
+
+
+def causal_frontier(points=FRONTIER_POINTS, seeds=None, scenario: Scenario | None = None,
+                    settings=None, tuning: dict | None = None, progress: bool = False) -> dict:
+    """Paper mode: the stillest hold a controller that knows the state can buy, and what foresight adds.
+
+    Each point runs the receding-horizon NLP of sma_lab.control.preview (every input of its
+    horizon free, the plant's true state, ``preview`` samples of the noise known) with du weight R,
+    beside the stored PI as the input-movement reference. It runs on the tuning staircase with the
+    tuning seeds' numbers as plant seeds (sma_lab.tuning_protocol; not Table 5's), and nothing is
+    chosen from it.
+
+    Parameters
+    ----------
+    points : iterable of (int, float)
+        (preview [samples], R [-]) per point.
+    seeds : iterable of int, optional
+        The plant's noise seeds (default sma_lab.tuning_protocol.TUNING_SEEDS).
+    scenario : Scenario, optional
+        The staircase (default the tuning staircase).
+    settings : sma_lab.control.preview.PreviewSettings, optional
+        The other options (horizon, eps, solver); each point sets preview and R.
+    tuning : dict, optional
+        A paper-mode tuning document, for the PI (default: the stored one).
+    progress : bool
+        A tqdm bar over the points.
+
+    Returns
+    -------
+    dict
+        {"points": [{"preview", "R", "rmse", "steady_error", "limit_cycle_pp" (the worst level's
+        mean over seeds), "limit_cycle_pp_max" (the worst seed-level), "input_tv" (mean per
+        step), "tv_over_pi" (its input_tv over the PI's), "failed_solves" (samples whose NLP did
+        not converge: its last iterate was applied)}, ...], "PID": the PI's row, "seeds",
+        "records": per point the first seed's sma_lab.loop.LoopRecord} [N/m, A^2].
+    """
+    from tqdm.auto import tqdm
+
+    from .. import sweep
+    from ..control.preview import PreviewMPC, PreviewSettings
+    from ..pipeline import _aggregate
+    from ..tuning_protocol import TUNING_SEEDS, tuning_scenario
+
+    setup = paper_setup()
+    doc = stored_tuning(setup) if tuning is None else tuning
+    seeds = [int(s) for s in (TUNING_SEEDS if seeds is None else seeds)]
+    if not seeds:
+        raise ValueError("causal_frontier needs at least one seed")
+    base = PreviewSettings() if settings is None else settings
+    todo = [dataclasses.replace(base, preview=int(p), R=float(R)) for p, R in points]  # checked up front
+    scenario = scenario or tuning_scenario(setup)
+    pid = sweep._resolve(sweep.KINDS["closed_loop"],
+                         {"plant": "paper", "controller": "PID", **doc["controllers"]["PID"]["chosen"]},
+                         "causal_frontier", set())
+    pi = _row(_aggregate([run(sweep.make_controller(pid, setup), reseeded(setup, s)(), scenario).metrics()
+                          for s in seeds]))
+    out = {"points": [], "PID": {k: pi[k] for k in HOLD_KEYS}, "seeds": seeds, "records": []}
+    for st in tqdm(todo, desc="points", disable=not progress, leave=False):
+        ms, failed = [], 0
+        for s in seeds:
+            plant = reseeded(setup, s)()
+            rec = run(PreviewMPC(plant, setup.limits.y_span, st), plant, scenario)
+            failed += int(np.sum(~rec.info["success"].astype(bool)))
+            ms.append(rec.metrics())
+            if s == seeds[0]:
+                out["records"].append(rec)
+        row = _row(_aggregate(ms))
+        out["points"].append({"preview": st.preview, "R": st.R, **{k: row[k] for k in HOLD_KEYS},
+                              "tv_over_pi": row["input_tv"] / pi["input_tv"], "failed_solves": failed})
+    return out
