@@ -95,7 +95,7 @@ class PreviewMPC:
         self.plant, self.y_span = plant, check_number("y_span", y_span, positive=True)
         self.settings = PreviewSettings() if settings is None else settings
         p = self.settings.preview
-        self.name = "true-state NLP" if p == 0 else f"preview {p}"
+        self.name = "causal NLP" if p == 0 else f"preview {p}"
         self._solver = self._build()
         self.reset()
 

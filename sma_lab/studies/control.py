@@ -421,9 +421,10 @@ def causal_frontier(points=FRONTIER_POINTS, seeds=None, scenario: Scenario | Non
 
     Each point runs the receding-horizon NLP of sma_lab.control.preview (every input of its
     horizon free, the plant's true state, ``preview`` samples of the noise known) with du weight R,
-    beside the stored PI as the input-movement reference. It runs on the tuning staircase with the
-    tuning seeds' numbers as plant seeds (sma_lab.tuning_protocol; not Table 5's), and nothing is
-    chosen from it.
+    beside the stored PI as the input-movement reference. By default it runs on the tuning
+    staircase with the tuning seeds' numbers as plant seeds (sma_lab.tuning_protocol; not Table
+    5's), so a weight picked from it by the protocol's objective (notebook 06 picks R = 1e-2 so,
+    then scores it on Table 5) is not picked on the scored staircase.
 
     Parameters
     ----------
