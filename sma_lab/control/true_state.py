@@ -7,9 +7,9 @@ the thermocouple state at the true sensor temperature, and keeps everything else
 cost, the solver and its warm start). The gap between it and the EKF-MPC is what estimation
 costs. The gap between it and the Oracle is not all the noise to come: in paper mode a
 receding-horizon NLP over every input of its horizon on the same truth (sma_lab.control.preview,
-causal) comes within 0.04 N/m of the Oracle on Table 5 where this one is 0.18, so most of that
-gap is the optimiser's structure on the truth (docs/control_scores.md, "Paper mode: what the
-estimate costs" and "the causal frontier").
+causal) comes within 0.04 N/m of the Oracle on Table 5 where this one is 0.18, and so does this
+one with the du weight R = 1e-2 instead of the stored 0.5, at 1.8x the PI's input variation
+(docs/control_scores.md, "Paper mode: what the estimate costs" and "the causal frontier").
 
 Only for plants whose hidden state is the controller model's own [T, w_1..w_n] (paper mode: the
 plant *is* the model); a rig's physics has no such state.
