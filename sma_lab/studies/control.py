@@ -336,6 +336,16 @@ def held_level_limit(seeds=range(10), scenario: Scenario | None = None, oracle=N
 HOLD_KEYS = ("rmse", "steady_error", "limit_cycle_pp", "limit_cycle_pp_max", "input_tv")
 
 
+def _paper_controller(setup: Setup, kind: str, point: dict, where: str, compiled: bool = False):
+    """A paper-mode controller of the sweep's closed-loop kind at a tuning point (its knobs checked
+    and completed by the sweep's registry; ``where`` names the caller in its errors)."""
+    from .. import sweep
+
+    p = sweep._resolve(sweep.KINDS["closed_loop"], {"plant": "paper", "controller": kind, **point}, where,
+                       set())
+    return sweep.make_controller(p, setup, compiled=compiled)
+
+
 def hold_tradeoff(R_values=(0.5, 0.05, 5e-3, 5e-4, 5e-5), kp_scales=(1.0, 2.0, 4.0), seeds=None,
                   scenario: Scenario | None = None, compiled: bool = False, tuning: dict | None = None,
                   true_state: bool = False, progress: bool = False) -> dict:
@@ -378,7 +388,6 @@ def hold_tradeoff(R_values=(0.5, 0.05, 5e-3, 5e-4, 5e-5), kp_scales=(1.0, 2.0, 4
     """
     from tqdm.auto import tqdm
 
-    from .. import sweep
     from ..control.true_state import TrueStateMPC
     from ..pipeline import _aggregate, reseeded
     from ..tuning_protocol import TUNING_SEEDS, tuning_scenario
@@ -396,16 +405,14 @@ def hold_tradeoff(R_values=(0.5, 0.05, 5e-3, 5e-4, 5e-5), kp_scales=(1.0, 2.0, 4
         points += [("true-state MPC", "R", float(R), {**chosen["EKF-MPC"], "R": float(R)}) for R in R_values]
     out: dict = {name: [] for name, *_ in points}
 
-    def one_run(name, p, seed):
+    def one_run(name, point, seed):
         plant = reseeded(setup, seed)()
-        ctrl = sweep.make_controller(p, setup, compiled=compiled)
+        kind = "EKF-MPC" if name == "true-state MPC" else name
+        ctrl = _paper_controller(setup, kind, point, "hold_tradeoff", compiled)
         return run(TrueStateMPC(ctrl, plant) if name == "true-state MPC" else ctrl, plant, scenario).metrics()
 
     for name, knob, value, point in tqdm(points, desc="points", disable=not progress, leave=False):
-        kind = "EKF-MPC" if name == "true-state MPC" else name
-        p = sweep._resolve(sweep.KINDS["closed_loop"], {"plant": "paper", "controller": kind, **point},
-                           "hold_tradeoff", set())
-        row = _row(_aggregate([one_run(name, p, s) for s in seeds]))
+        row = _row(_aggregate([one_run(name, point, s) for s in seeds]))
         out[name].append({knob: value, **{k: row[k] for k in HOLD_KEYS}})
     return out
 
@@ -452,7 +459,6 @@ def causal_frontier(points=FRONTIER_POINTS, seeds=None, scenario: Scenario | Non
     """
     from tqdm.auto import tqdm
 
-    from .. import sweep
     from ..control.preview import PreviewMPC, PreviewSettings
     from ..pipeline import _aggregate
     from ..tuning_protocol import TUNING_SEEDS, tuning_scenario
@@ -465,11 +471,9 @@ def causal_frontier(points=FRONTIER_POINTS, seeds=None, scenario: Scenario | Non
     base = PreviewSettings() if settings is None else settings
     todo = [dataclasses.replace(base, preview=int(p), R=float(R)) for p, R in points]  # checked up front
     scenario = scenario or tuning_scenario(setup)
-    pid = sweep._resolve(sweep.KINDS["closed_loop"],
-                         {"plant": "paper", "controller": "PID", **doc["controllers"]["PID"]["chosen"]},
-                         "causal_frontier", set())
-    pi = _row(_aggregate([run(sweep.make_controller(pid, setup), reseeded(setup, s)(), scenario).metrics()
-                          for s in seeds]))
+    pid = doc["controllers"]["PID"]["chosen"]
+    pi = _row(_aggregate([run(_paper_controller(setup, "PID", pid, "causal_frontier"), reseeded(setup, s)(),
+                              scenario).metrics() for s in seeds]))
     out = {"points": [], "PID": {k: pi[k] for k in HOLD_KEYS}, "seeds": seeds, "records": []}
     for st in tqdm(todo, desc="points", disable=not progress, leave=False):
         ms, failed = [], 0
