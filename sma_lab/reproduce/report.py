@@ -21,7 +21,12 @@ REASONS = {
     "table3": "the measured MSE fits R_c = diag(0.5^2, 0.5^2); the printed 0.25^2 gives a quarter of it",
     "table4": "the kit averages over seeds; the paper reports one run",
     "table5": "step lengths, settling band and tuning are not given in the paper; "
-              "the kit documents its own choices (notebook 06)",
+              "the kit documents its own choices (notebook 06). In paper mode the plant draws the paper's "
+              "process noise Q_c on its operators (0.01 a sample), which keeps every controller's steady "
+              "error at 0.6-0.8 N/m, the Oracle's too; with the sensors' noise alone the kit's steady "
+              "errors (EKF-MPC 0.06-0.21, PI 0.12 N/m) are of the paper's size (0.14, 0.34): the paper "
+              "does not say which process noise its control runs drew (docs/control_scores.md, "
+              "\"Which part of the noise costs what\")",
 }
 
 
