@@ -116,8 +116,9 @@ class PreviewMPC:
             P = ca.MX.sym("P", nx * (H + 1) + 2)
             x0, W = P[:nx], ca.reshape(P[nx:nx * (H + 1)], nx, H)
             y_ref, u_prev = P[-2], P[-1]
-            g = ca.veccat(X[:, 0] - x0, ca.vec(X[:, 1:] - model.casadi().F.map(H)(X[:, :-1], U) - W))
-            y = ca.mtimes(ca.DM(np.asarray(plant.model.p, dtype=float)).T, X[1:, 1:])
+            cm = model.casadi()
+            g = ca.veccat(X[:, 0] - x0, ca.vec(X[:, 1:] - cm.F.map(H)(X[:, :-1], U) - W))
+            y = cm.h.map(H)(X[:, 1:])[1, :]  # the model's own output equation, z = H x: [T, y]
             du = ca.horzcat(U[0] - u_prev, ca.diff(U, 1, 1))
             f = ca.sumsqr((y - y_ref) / self.y_span) + s.R * ca.sumsqr(du / u_span)
             solver = ca.nlpsol("preview_mpc", "ipopt", {"x": ca.veccat(X, U), "f": f, "g": g, "p": P},
