@@ -137,8 +137,9 @@ def _nlp(model, x0: np.ndarray, omega: np.ndarray, y_ref: float, u0: np.ndarray,
     n, nx = omega.shape[0], model.nx
     with deferred_signals():
         X, U = ca.MX.sym("X", nx, n + 1), ca.MX.sym("U", 1, n)
-        g = ca.vec(X[:, 1:] - model.casadi().F.map(n)(X[:, :-1], U) - ca.DM(omega.T))
-        f = ca.sumsqr(ca.mtimes(ca.DM(np.asarray(model.p, dtype=float)).T, X[1:, 1:]) - y_ref)
+        cm = model.casadi()
+        g = ca.vec(X[:, 1:] - cm.F.map(n)(X[:, :-1], U) - ca.DM(omega.T))
+        f = ca.sumsqr(cm.h.map(n)(X[:, 1:])[1, :] - y_ref)  # the model's own output equation, z = H x: [T, y]
         stop = _stop_on_signal()(nx * (n + 1) + n, nx * n)  # referenced until the solve returns
         solver = ca.nlpsol("full_information", "ipopt", {"x": ca.veccat(X, U), "f": f, "g": g},
                            {"print_time": False, "iteration_callback": stop,

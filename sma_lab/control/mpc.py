@@ -485,11 +485,9 @@ class MPCProblem:
         p = ca.SX.sym("p", nx + 3)
         x, u_prev, y_ref, u_target = p[:nx], p[nx], p[nx + 1], p[nx + 2]
         y_of = getattr(cm, "y", None)
-        if y_of is None:  # the plain 12-state model: y = sum p_i w_i
-            p_w = ca.DM(model.p)
-
+        if y_of is None:  # the plain 12-state model: its own output equation, z = H x = [T, y]
             def y_of(x):
-                return ca.dot(p_w, x[1:])
+                return cm.h(x)[1]
         u_cum = u_prev + ca.cumsum(du)
         us, ys = [], []
         for i in range(s.Np):
