@@ -26,7 +26,13 @@ REASONS = {
               "error at 0.6-0.8 N/m, the Oracle's too; with the sensors' noise alone the kit's steady "
               "errors (EKF-MPC 0.06-0.21, PI 0.12 N/m) are of the paper's size (0.14, 0.34): the paper "
               "does not say which process noise its control runs drew (docs/control_scores.md, "
-              "\"Which part of the noise costs what\")",
+              "\"Which part of the noise costs what\"). The paper's EKF-MPC average (2.55 N/m) is below "
+              "the kit's Oracle (2.91), the best input found for the kit's plant: on its heating steps "
+              "(0.91 and 1.97 N/m on 90 -> 110 and 110 -> 150) below any input found with a 2 A supply "
+              "and no process noise (1.70, 2.86), on its cooling steps above every kit controller; its "
+              "plant heats faster and cools more slowly than its printed model with the kit's 1 A "
+              "supply (the paper prints no u_max; docs/control_scores.md, \"Paper mode beside the "
+              "paper's Table 5\")",
 }
 
 
