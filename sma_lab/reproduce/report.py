@@ -29,10 +29,9 @@ REASONS = {
               "\"Which part of the noise costs what\"). The paper's EKF-MPC average (2.55 N/m) is below "
               "the kit's Oracle (2.91), the best input found for the kit's plant: on its heating steps "
               "(0.91 and 1.97 N/m on 90 -> 110 and 110 -> 150) below any input found with a 2 A supply "
-              "and no process noise (1.70, 2.86), on its cooling steps above every kit controller; its "
-              "plant heats faster and cools more slowly than its printed model with the kit's 1 A "
-              "supply (the paper prints no u_max; docs/control_scores.md, \"Paper mode beside the "
-              "paper's Table 5\")",
+              "and no process noise (1.70, 2.86), on its cooling steps above every kit controller: its "
+              "plant heats faster than its printed model allows with the kit's 1 A supply (the paper "
+              "prints no u_max; docs/control_scores.md, \"Paper mode beside the paper's Table 5\")",
 }
 
 
