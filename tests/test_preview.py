@@ -59,9 +59,9 @@ def test_it_refuses_a_rig_and_bad_settings():
         PreviewMPC(Rig(DEFAULT_RIG), 70.0)
     with pytest.raises(ValueError, match="preview must be <= horizon"):
         PreviewSettings(horizon=5, preview=6)
-    with pytest.raises(ValueError, match="horizon"):
+    with pytest.raises(ValueError, match=r"PreviewSettings\.horizon must be an integer >= 2"):
         PreviewSettings(horizon=1)
-    with pytest.raises(ValueError, match="R"):
+    with pytest.raises(ValueError, match=r"PreviewSettings\.R must be > 0"):
         PreviewSettings(R=0.0)
     with pytest.raises(ValueError, match="y_span"):
         PreviewMPC(PaperPlant(), -1.0)
@@ -69,5 +69,5 @@ def test_it_refuses_a_rig_and_bad_settings():
 
     with pytest.raises(ValueError, match="at least one seed"):
         causal_frontier(seeds=[])
-    with pytest.raises(ValueError, match="preview"):
+    with pytest.raises(ValueError, match=r"PreviewSettings\.preview must be an integer >= 0"):
         causal_frontier(points=((-1, 1e-4),), seeds=[101])

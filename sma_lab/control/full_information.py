@@ -123,6 +123,32 @@ def _stop_on_signal():
     return StopOnSignal
 
 
+def shooting(cm, X, U, W):
+    """Multiple shooting on a model's CasADi step, the one prediction of the paper-mode NLPs.
+
+    Parameters
+    ----------
+    cm : types.SimpleNamespace
+        StateSpaceModel.casadi() (its step F and output equation h).
+    X : casadi.MX
+        The states (nx, n + 1) [degC, operator units], X[:, 0] the present.
+    U : casadi.MX
+        The inputs (1, n) [A^2], u_k held from sample k to k + 1.
+    W : casadi.MX or casadi.DM
+        The process noise added to each step (nx, n).
+
+    Returns
+    -------
+    tuple
+        (defects, y): vec(X[:, 1:] - F(X[:, :-1], U) - W), zero on a feasible plan, and the
+        stiffness of samples 1..n (1, n) [N/m] from the model's output equation z = H x = [T, y].
+    """
+    import casadi as ca
+
+    n = U.shape[1]
+    return ca.vec(X[:, 1:] - cm.F.map(n)(X[:, :-1], U) - W), cm.h.map(n)(X[:, 1:])[1, :]
+
+
 def _nlp(model, x0: np.ndarray, omega: np.ndarray, y_ref: float, u0: np.ndarray, limits,
          settings: FullInfoSettings) -> tuple:
     """IPOPT on one level with ``model``'s step: (u (n,), return status, iterations).
@@ -137,9 +163,8 @@ def _nlp(model, x0: np.ndarray, omega: np.ndarray, y_ref: float, u0: np.ndarray,
     n, nx = omega.shape[0], model.nx
     with deferred_signals():
         X, U = ca.MX.sym("X", nx, n + 1), ca.MX.sym("U", 1, n)
-        cm = model.casadi()
-        g = ca.vec(X[:, 1:] - cm.F.map(n)(X[:, :-1], U) - ca.DM(omega.T))
-        f = ca.sumsqr(cm.h.map(n)(X[:, 1:])[1, :] - y_ref)  # the model's own output equation, z = H x: [T, y]
+        g, y = shooting(model.casadi(), X, U, ca.DM(omega.T))
+        f = ca.sumsqr(y - y_ref)
         stop = _stop_on_signal()(nx * (n + 1) + n, nx * n)  # referenced until the solve returns
         solver = ca.nlpsol("full_information", "ipopt", {"x": ca.veccat(X, U), "f": f, "g": g},
                            {"print_time": False, "iteration_callback": stop,

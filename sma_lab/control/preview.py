@@ -31,6 +31,7 @@ from .._checks import check_int, check_number
 from .._signals import call_solver, deferred_signals
 from ..plants.batch import PaperBatch
 from ..plants.paper import PaperPlant
+from .full_information import shooting
 
 
 @dataclass(frozen=True)
@@ -116,9 +117,8 @@ class PreviewMPC:
             P = ca.MX.sym("P", nx * (H + 1) + 2)
             x0, W = P[:nx], ca.reshape(P[nx:nx * (H + 1)], nx, H)
             y_ref, u_prev = P[-2], P[-1]
-            cm = model.casadi()
-            g = ca.veccat(X[:, 0] - x0, ca.vec(X[:, 1:] - cm.F.map(H)(X[:, :-1], U) - W))
-            y = cm.h.map(H)(X[:, 1:])[1, :]  # the model's own output equation, z = H x: [T, y]
+            defects, y = shooting(model.casadi(), X, U, W)
+            g = ca.veccat(X[:, 0] - x0, defects)
             du = ca.horzcat(U[0] - u_prev, ca.diff(U, 1, 1))
             f = ca.sumsqr((y - y_ref) / self.y_span) + s.R * ca.sumsqr(du / u_span)
             solver = ca.nlpsol("preview_mpc", "ipopt", {"x": ca.veccat(X, U), "f": f, "g": g, "p": P},
