@@ -1,5 +1,6 @@
-"""Plants: the interface (base: Plant, Reading, TrueState, PlantLimits, SensorSpec), the virtual
-rig (rig), the paper's state-space model with its noise (paper), the identification protocol on any
+"""Plants: the interface (base: Plant, Reading, TrueState, PlantLimits, SensorSpec; Simulated, the
+close() and context manager a simulator shares with a bench), the virtual rig (rig), the paper's
+state-space model with its noise (paper), the identification protocol on any
 plant (identification), the serial bench's line protocol (protocol: the codec shared by the bench
 client and the emulator, docs/bench_protocol.md), the serial bench (bench: SerialBench) and the
 rig behind the protocol over TCP (emulator).

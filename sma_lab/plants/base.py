@@ -223,6 +223,26 @@ class Plant(Protocol):
     def true_state(self) -> TrueState: ...
 
 
+class Simulated:
+    """What a simulated plant shares with a bench that must be closed: ``close()`` (nothing to
+    release) and the context manager, so that code written for a bench (``plant.close()``,
+    ``with open_plant(...) as plant``) runs unchanged on a simulator."""
+
+    def close(self) -> None:
+        """Nothing to release (a simulator).
+
+        Returns
+        -------
+        None
+        """
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def check_input(u) -> float:
     """A plant's input as a float: a finite number (a one-element array is unwrapped).
 

@@ -26,7 +26,7 @@ import numpy as np
 from .._checks import check_number
 from ..models.statespace import StateSpaceModel
 from ..params import PAPER, Preset
-from .base import PlantLimits, Reading, SensorSpec, TrueState, check_input
+from .base import PlantLimits, Reading, SensorSpec, Simulated, TrueState, check_input
 
 
 def covariance_factor(C) -> np.ndarray:
@@ -108,7 +108,7 @@ class Trajectory:
     z: np.ndarray
 
 
-class PaperPlant:
+class PaperPlant(Simulated):
     """The paper's SGPI state-space model with noisy sensors, a Plant (sma_lab.plants.base).
 
     Parameters
@@ -216,21 +216,6 @@ class PaperPlant:
         self._z = self.model.H @ self.x + self._nu()
         return Reading(t=self._k * self.Ts, current_A=self._I, T_meas=float(self._z[0]),
                        length_m=math.nan, y_meas=float(self._z[1]))
-
-    def close(self) -> None:
-        """Nothing to release (a simulator); here so that code written for a bench, which must be
-        closed, runs unchanged on this plant (``plant.close()``, ``with open_plant(...) as plant``).
-
-        Returns
-        -------
-        None
-        """
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def true_state(self) -> TrueState:
         """The hidden state (plots and metrics only): T [degC], y [N/m] and the model state x.

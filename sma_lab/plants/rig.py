@@ -39,7 +39,7 @@ import numpy as np
 from .._checks import check_int, check_number, check_seed
 from ..models import thermal
 from ..params import PAPER
-from .base import PlantLimits, Reading, SensorSpec, TrueState, check_input
+from .base import PlantLimits, Reading, SensorSpec, Simulated, TrueState, check_input
 from .identification import IdentificationProtocol, run_identification
 
 _PAPER_CT = thermal.ContinuousThermal.from_discrete(PAPER.thermal)
@@ -421,7 +421,7 @@ def _lag_gain(x: float, Ts: float) -> float:
     return Ts if x == 0 else math.expm1(x * Ts) / x
 
 
-class Rig:
+class Rig(Simulated):
     """The virtual bench, a Plant (sma_lab.plants.base).
 
     Parameters
@@ -530,21 +530,6 @@ class Rig:
             length = p.laser_res * round(length / p.laser_res)
         return Reading(t=self.t, current_A=I, T_meas=float(T_meas), length_m=float(length),
                        y_meas=stiffness_eq16(length, p))
-
-    def close(self) -> None:
-        """Nothing to release (a simulator); here so that code written for a bench, which must be
-        closed, runs unchanged on this plant (``plant.close()``, ``with open_plant(...) as plant``).
-
-        Returns
-        -------
-        None
-        """
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def true_state(self) -> TrueState:
         """The hidden state now (plots and tests only).
