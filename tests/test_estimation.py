@@ -143,7 +143,7 @@ def test_simulate_truth_is_reproducible_and_follows_the_model():
     assert np.allclose(exact.x, d.x) and np.allclose(exact.z, exact.x @ MODEL.H.T)
 
 
-# --- accuracy (the acceptance criteria, on fewer seeds) ---------------------------------------------
+# --- accuracy (the filter beats the raw readings; fewer seeds) ---------------------------------------------
 @pytest.mark.parametrize("r_std", [0.25, 0.5])
 def test_ekf_beats_the_raw_measurements_and_measured_mse_is_the_noise_variance(r_std):
     u = es.paper_excitation()

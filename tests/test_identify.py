@@ -388,8 +388,8 @@ def test_the_models_own_bounds_are_never_extended():
 
 
 def test_the_rigs_controller_model_ends_inside_its_box():
-    # Deliver 5: the rig's identification run ended with b0 on the preset's 4 s; continued in a wider
-    # box it ends inside at the same fit (0.456 -> 0.455 N/m) and the same holds
+    # No parameter on its bound: the rig's identification run ended with b0 on the preset's 4 s;
+    # continued in a wider box it ends inside at the same fit (0.456 -> 0.455 N/m) and the same holds
     ident = pipeline.identify_rig()
     fit = ident.sgpi_fit
     assert fit["on_bound"] == [] and fit["extensions"]

@@ -8,7 +8,7 @@ are paired and their t interval is much narrower than the two controllers' own s
 
 ``robustness_grid(size)`` is the grid: ``"small"`` (the notebook's default, minutes on two
 cores) runs two slices, eps x Np at nominal noise on the paper's plant and noise x plant at the
-default eps and Np; ``"full"`` is the class-sized factorial of the issue that asked for the study
+default eps and Np; ``"full"`` is the class-sized factorial
 (10 seeds x 5 eps x 4 Np x 3 noise levels x 3 plants: 1,800 EKF-MPC runs, and the PID once per
 plant, noise level and seed). ``verdicts`` turns a paired-difference table into sentences.
 """
