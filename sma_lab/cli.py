@@ -125,6 +125,7 @@ def _load_rig(path):
 
 
 def _cmd_compare(args) -> int:
+    from ._checks import check_seed
     from .io import atomic_write_text, check_output_file, json_text
     from .pipeline import compare_summary
     from .plants.rig import DEFAULT_RIG
@@ -134,6 +135,7 @@ def _cmd_compare(args) -> int:
     inputs = tuple(f for f in (args.rig, args.tuning) if f is not None)
     out = check_output_file(args.json, "--json", overwrite=args.force, inputs=inputs)
     params = DEFAULT_RIG if args.rig is None else _load_rig(args.rig)
+    check_seed(args.seed, "--seed")
     if args.seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
     own = None if args.rig is None else beside(args.rig)  # where `sma-lab tune --plant RIG` writes
@@ -152,8 +154,8 @@ def _cmd_compare(args) -> int:
             print(f"note: no tuning is stored for this rig, so every controller runs with the default rig's "
                   f"tuning carried over (the EKF-MPC's normalised weights and the feedforward's knobs as "
                   f"they are, the PI as the same multiples of this rig's relay ZN-PI), none tuned on this "
-                  f"rig. For a tuning of its own, run `sma-lab tune --plant {rig} --workers 2` (30-40 min): "
-                  f"it writes {beside(rig)}, which compare then uses", file=sys.stderr)
+                  f"rig. For a tuning of its own, run `sma-lab tune --plant {rig} --workers 2` (10-15 min "
+                  f"on two cores): it writes {beside(rig)}, which compare then uses", file=sys.stderr)
     if isinstance(tuning, dict) and tuning.get("quick"):
         print(f"note: {tuning['path']} is a --quick smoke run of the protocol (10 s levels, one seed, a "
               "narrow grid), not a tuning to score by", file=sys.stderr)
@@ -186,6 +188,8 @@ def _cmd_tune(args) -> int:
         name, params, inputs, rig_file = args.plant, None, (), None
     else:
         rig_file = args.plant
+        if not Path(rig_file).exists():
+            raise ValueError(f"--plant {rig_file}: neither paper, rig nor a rig file (no such file)")
         name, params, inputs = Path(rig_file).stem, _load_rig(rig_file), (rig_file,)
         if name in ("paper", "rig"):
             raise ValueError(f"--plant {args.plant}: a rig file may not be named {name}.json")
@@ -216,7 +220,7 @@ def _cmd_tune(args) -> int:
         regenerate += " --no-screen"
     doc = tune(name, params, out=out, workers=args.workers, quick=args.quick, controllers=only,
                command=command, regenerate=regenerate, cache=args.cache, tv_cost=args.tv_cost,
-               lc_cost=args.lc_cost, screen_round=args.screen)
+               lc_cost=args.lc_cost, screen_round=args.screen, force=args.force)
     for c, r in doc["controllers"].items():
         ext = f"; extended {len(r['extended'])}x" if r["extended"] else ""
         if r.get("screen") and r["screen"]["lc_worst"] is not None:
@@ -258,12 +262,17 @@ def wants_progress(asked: bool, rows: int, particles: int, iters: int, tty: bool
 
 
 def _cmd_fit(args) -> int:
+    from ._checks import check_int, check_seed
     from .identify import EXTEND_ROUNDS, MIN_SAMPLES, PSOOptions, fit
     from .identify.fit import MAX_FIT_ROWS, read_fit_columns
     from .io import atomic_write_text, check_output_file, json_text
 
     # everything that can be known before the fit is checked before it
     out = check_output_file(args.json, "--json", overwrite=args.force, inputs=(args.file,))
+    check_int("--particles", args.particles, lo=2)  # the options' names, not PSOOptions' fields
+    check_int("--iters", args.iters, lo=1)
+    if args.seed is not None:
+        check_seed(args.seed, "--seed")
     options = PSOOptions(n_particles=args.particles, iters=args.iters)
     max_rows = MAX_FIT_ROWS if args.max_rows is None else args.max_rows
     if isinstance(max_rows, int) and max_rows < MIN_SAMPLES:
@@ -322,11 +331,15 @@ def _cmd_emulate(args) -> int:
 
 
 def _cmd_identify_bench(args) -> int:
+    from ._checks import check_number
     from .plants.bench import BenchError, SerialBench, identify_bench
 
     out = args.out
     if not str(out).lower().endswith(".csv"):
         raise ValueError(f"--out must name a .csv file, got {out!r}")
+    check_number("--timeout", args.timeout, positive=True)  # before the bench, by the options' names
+    if args.current is not None:
+        check_number("--current", args.current, positive=True)
     try:
         with SerialBench(args.port, Ts=args.Ts, F_load_N=args.load_N,
                          l_s0_m=None if args.l_s0_mm is None else args.l_s0_mm / 1e3,
@@ -334,8 +347,12 @@ def _cmd_identify_bench(args) -> int:
             print(f"{bench.ident.model} firmware {bench.ident.firmware} at {args.port}: I_max "
                   f"{bench.limits.I_max:.3f} A, T_max {bench.ident.T_max_degC:.2f} degC, Ts {bench.Ts:g} s",
                   flush=True)
-            rec = identify_bench(bench, A_f=args.A_f, I=args.current, T_amb=args.ambient, rest_s=args.rest_s,
-                                 cool_margin=args.cool_margin, t_max=args.t_max)
+            try:
+                rec = identify_bench(bench, A_f=args.A_f, I=args.current, T_amb=args.ambient,
+                                     rest_s=args.rest_s, cool_margin=args.cool_margin, t_max=args.t_max)
+            except ValueError as e:  # found on the bench (the ambient it measured): its log is kept
+                raise ValueError(f"{e}; the run's log so far is kept in {out}: give another --out to run "
+                                 "again") from None
             stats = bench.stats
     except BenchError as e:
         print(f"sma-lab identify-bench: error: {str(e).splitlines()[0]}", file=sys.stderr)
@@ -467,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "steps (SCREEN_LEVELS); the best one whose limit cycle stays within LC_LIMIT on "
                          "every level and whose input variation over the scan within TV_RATIO_LIMIT x "
                          "the PI's is kept")
+    tu.add_argument("--force", action="store_true",
+                    help="replace an --out that holds anything but a tuning of this plant and objective "
+                         "(such a tuning is updated: the controllers not re-tuned are kept)")
     tu.add_argument("--cache", default=None,
                     help="folder keeping every tuning run's points (a rerun of the same code computes "
                          "only the missing ones)")

@@ -265,10 +265,27 @@ def record_answers(src_dir, answers, names=None, log=None, timeout: int = 900) -
     from .selfcheck import RECORD_ENV
 
     src_dir, answers = Path(src_dir), Path(answers).resolve()
+    if not src_dir.is_dir():
+        raise ValueError(f"{src_dir}: not a folder of notebooks")
+    paths = sorted(src_dir.glob("*.ipynb"))
+    if names is not None:
+        missing = [n for n in names if not any(n in (p.stem, p.name) for p in paths)]
+        if missing:
+            raise ValueError(f"no notebook {', '.join(map(repr, missing))} in {src_dir} (there: "
+                             f"{', '.join(p.stem for p in paths) or 'none'})")
+        paths = [p for p in paths if p.stem in names or p.name in names]
+    if not paths:
+        raise ValueError(f"no notebooks in {src_dir}")
+    if answers.exists():  # read before any run: a file that is not an answers table is not replaced
+        try:
+            table = json.loads(answers.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as e:
+            raise ValueError(f"{answers}: not an answers table (JSON: {e}); give another --out") from None
+        if not isinstance(table, dict):
+            raise ValueError(f"{answers}: not an answers table (a JSON object of hashed answers); give "
+                             "another --out")
     done = []
-    for path in sorted(src_dir.glob("*.ipynb")):
-        if names is not None and path.stem not in names and path.name not in names:
-            continue
+    for path in paths:
         nb = nbformat.read(path, as_version=4)
         if not uses_selfcheck(nb):
             continue

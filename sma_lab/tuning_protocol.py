@@ -659,7 +659,8 @@ def pick(candidates: list, screened: bool = False, tv_ref=None) -> int:
 def tune(plant: str = "paper", params=None, out=None, workers: int | None = None, quick: bool = False,
          controllers=CONTROLLERS, keep_others: bool = True, command: str | None = None,
          regenerate: str | None = None, cache=None, tv_cost: float | None = None,
-         lc_cost: float | None = None, screen_round: bool = True, log=print) -> dict:
+         lc_cost: float | None = None, screen_round: bool = True, force: bool = False,
+         log=print) -> dict:
     """Tune every controller on one plant by the protocol and store the result.
 
     Parameters
@@ -695,6 +696,9 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     screen_round : bool
         Run the screening round (screen on SCREEN_SEEDS, pick; recorded under "screen" in the
         document and in each candidate; default on, as in the stored tunings).
+    force : bool
+        Replace an existing ``out`` that is not a tuning of this plant, run length and objective
+        (without it such a file is refused before any run, so nothing saved there is lost).
     log : callable
         Progress lines.
 
@@ -712,6 +716,10 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     else:
         params = DEFAULT_RIG if params is None else params
         fixed_plant = rig_knobs(params)
+    tv_cost = TV_COST if tv_cost is None else tv_cost
+    lc_cost = LC_COST if lc_cost is None else lc_cost
+    out = default_out(plant, quick) if out is None else Path(out)
+    old = _existing_tuning(out, params, quick, (tv_cost, lc_cost), screen_round, force)  # before any work
     setup = setup_for(params)
     step_s = 10.0 if quick else TUNING_STEP_S
     seeds = TUNING_SEEDS[:1] if quick else TUNING_SEEDS
@@ -720,25 +728,15 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
         + ("" if screen_round else " --no-screen")
     fixed = {**fixed_plant, "staircase": "tuning", "step_s": step_s}
     sp = spaces(setup, quick)
-    tv_cost = TV_COST if tv_cost is None else tv_cost
-    lc_cost = LC_COST if lc_cost is None else lc_cost
     score = sweep.tv_score(tv_cost, setup.limits.u_max, lc_cost)  # checks both (finite, >= 0)
+    results = {} if old is None or not keep_others else \
+        {c: r for c, r in old["controllers"].items() if c not in controllers}
     client = None
     if workers is not None and workers > 1:
         client = sweep.start_cluster(workers)
         run_kwargs = {"client": client, "log": lambda s: None}
     else:
         run_kwargs = {"serial": True, "log": lambda s: None}
-    out = default_out(plant, quick) if out is None else Path(out)
-    results = {}
-    if keep_others and out.is_file():
-        import json
-
-        old = json.loads(out.read_text(encoding="utf-8"))
-        if old.get("rig_params") == (None if params is None else _params_dict(params)) and \
-                bool(old.get("quick")) == bool(quick) and \
-                _prices(old) == (tv_cost, lc_cost) and bool(old.get("screen")) == bool(screen_round):
-            results = {c: r for c, r in old.get("controllers", {}).items() if c not in controllers}
     try:
         for c in controllers:
             tc = time.perf_counter()
@@ -799,6 +797,34 @@ def tune(plant: str = "paper", params=None, out=None, workers: int | None = None
     doc["controllers"] = {c: results[c] for c in CONTROLLERS if c in results}
     store(doc, out)
     return doc
+
+
+def _existing_tuning(out: Path, params, quick: bool, prices: tuple, screen_round: bool,
+                     force: bool) -> dict | None:
+    """The tuning already in ``out`` when it is one of this plant, run length and objective (its
+    other controllers are kept), else None; a file that is anything else is refused unless force."""
+    import json
+
+    if not out.is_file():
+        return None
+    try:
+        old = json.loads(out.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        old = None
+    if not isinstance(old, dict) or not isinstance(old.get("controllers"), dict):
+        if force:
+            return None
+        raise ValueError(f"--out {out}: exists and is not a tuning of sma-lab tune; pass --force to "
+                         "replace it, or give another --out")
+    same = (old.get("rig_params") == (None if params is None else _params_dict(params))
+            and bool(old.get("quick")) == bool(quick) and _prices(old) == tuple(prices)
+            and bool(old.get("screen")) == bool(screen_round))
+    if same:
+        return old
+    if force:
+        return None
+    raise ValueError(f"--out {out}: holds the tuning of another plant, run length or objective; pass "
+                     "--force to replace it, or give another --out")
 
 
 def _prices(doc: dict) -> tuple:

@@ -116,6 +116,25 @@ def test_make_student_keeps_a_students_work_unless_forced(tmp_path, capsys):
     assert "return x * x" not in nbformat.read(out / "toy.ipynb", as_version=4).cells[4].source
 
 
+def test_answers_refuses_what_it_cannot_record_before_any_run(tmp_path, capsys):
+    from sma_lab.cli import main
+
+    def refused(argv, *words):
+        rc = main(["answers", *argv])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1 and all(w in err for w in words), err
+
+    out = tmp_path / "answers.json"
+    refused(["--notebook", "nonexistent", "--out", str(out)], "no notebook 'nonexistent'", "02_gpi_vs_sgpi")
+    refused(["--src", str(tmp_path / "nosrc"), "--out", str(out)], "not a folder of notebooks")
+    refused(["--src", str(tmp_path), "--out", str(out)], "no notebooks in")
+    assert not out.exists()
+    for text in ("[1]\n", "not json\n"):
+        out.write_text(text)
+        refused(["--notebook", "02_gpi_vs_sgpi", "--out", str(out)], str(out), "not an answers table")
+        assert out.read_text() == text
+
+
 def test_site_pages_have_their_figures_and_a_toc(tmp_path):
     src = tmp_path / "src"
     src.mkdir()

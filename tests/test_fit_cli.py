@@ -83,6 +83,19 @@ def test_rows_out_of_time_order_exit_2(tmp_path, capsys):
                     str(tmp_path / "o.json")], "time order", "row 22")
 
 
+def test_a_temperature_named_T_is_not_taken_for_the_time_column(tmp_path, capsys):
+    T, y = _loop()
+    f = tmp_path / "Tk.csv"
+    np.savetxt(f, np.c_[T, y], fmt="%.6g", delimiter=",", header="T,k", comments="")
+    argv = ["fit", str(f), "--input", "T", "--output", "k", "--json", str(tmp_path / "o.json"), *SMALL]
+    assert main(argv) == 0
+    t = np.arange(T.size) * 0.1  # with a time column "t" beside it, that one is checked
+    t[[20, 21]] = t[[21, 20]]
+    np.savetxt(f, np.c_[t, T, y], fmt="%.6g", delimiter=",", header="t,T,k", comments="")
+    _fails(capsys, ["fit", str(f), "--input", "T", "--output", "k", "--json", str(tmp_path / "p.json")],
+           "column 't' does not increase")
+
+
 def test_existing_json_is_kept_unless_force(tmp_path, capsys):
     T, y = _loop()
     f = _table(tmp_path / "loop.txt", T, y)
@@ -99,7 +112,7 @@ def test_bad_budget_is_a_usage_error(tmp_path, capsys):
     T, y = _loop()
     f = _table(tmp_path / "loop.txt", T, y)
     _fails(capsys, ["fit", str(f), "--input", "Temperature", "--output", "Strain", "--json",
-                    str(tmp_path / "o.json"), "--particles", "1"], "n_particles")
+                    str(tmp_path / "o.json"), "--particles", "1"], "--particles", ">= 2")
 
 
 def test_a_negative_extend_is_a_usage_error_and_extensions_are_reported(tmp_path, capsys):

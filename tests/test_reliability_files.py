@@ -323,7 +323,8 @@ def test_reproduce_out_under_a_file_exits_2(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("old, word", [("{not json", "not valid JSON"), ("[1, 2]", "JSON object"),
-                                       ('{"timings_s": [1]}', "timings_s")])
+                                       ('{"sma_lab_version": "0", "timings_s": [1]}', "timings_s"),
+                                       ('{"my": "earlier results"}', "sma_lab_version")])
 def test_a_corrupt_or_foreign_results_json_is_reported_before_any_section_runs(tmp_path, capsys, old, word):
     (tmp_path / "results.json").write_text(old)
     _fails(capsys, ["reproduce", "--out", str(tmp_path), "--section", "model"], "results.json", word)
@@ -331,12 +332,25 @@ def test_a_corrupt_or_foreign_results_json_is_reported_before_any_section_runs(t
     assert not (tmp_path / "model_operators.png").exists()
 
 
+def test_a_full_run_does_not_replace_what_another_program_wrote(tmp_path, capsys):
+    (tmp_path / "results.json").write_text('{"my": "earlier results"}\n')
+    _fails(capsys, ["reproduce", "--out", str(tmp_path), "--quick"], "results.json", "sma_lab_version")
+    (tmp_path / "results.json").unlink()
+    (tmp_path / "report.html").write_text("<html>my own notes</html>")
+    _fails(capsys, ["reproduce", "--out", str(tmp_path), "--quick"], "report.html", "not a report")
+    assert (tmp_path / "report.html").read_text() == "<html>my own notes</html>"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.html"]
+
+
+OLD_REPORT = "<!doctype html><html><head><meta charset='utf-8'><title>sma-lab report</title></head></html>\n"
+
+
 def test_an_interrupted_reproduce_replaces_nothing(tmp_path, monkeypatch):
     from sma_lab import reproduce as rp
 
-    (tmp_path / "results.json").write_text('{"model": {"y0": 1}}\n')
+    (tmp_path / "results.json").write_text('{"sma_lab_version": "0", "model": {"y0": 1}}\n')
     (tmp_path / "model_operators.png").write_bytes(b"old figure")
-    (tmp_path / "report.html").write_text("old report")
+    (tmp_path / "report.html").write_text(OLD_REPORT)
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
     real = rp.SECTIONS["model"]
 
@@ -358,7 +372,7 @@ def test_an_interrupted_reproduce_replaces_nothing(tmp_path, monkeypatch):
 def test_reproduce_artefacts_keep_their_mode_and_new_ones_follow_the_umask(tmp_path):
     from sma_lab.reproduce import reproduce
 
-    (tmp_path / "report.html").write_text("old")
+    (tmp_path / "report.html").write_text(OLD_REPORT)
     (tmp_path / "report.html").chmod(0o640)
     old = os.umask(0o022)
     try:

@@ -302,7 +302,8 @@ def test_sigint_during_reproduce_control_exits_130_and_keeps_results_json(tmp_pa
            "timings_s": {"control": 1.0}}
     (out / "results.json").write_text(json.dumps(old, indent=2) + "\n")
     (out / "control_figure12_paper.png").write_bytes(b"an earlier figure")
-    (out / "report.html").write_text("an earlier report")
+    (out / "report.html").write_text("<!doctype html><html><head><meta charset='utf-8'><title>sma-lab report"
+                                     "</title></head><body>an earlier report</body></html>\n")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     # the full section (minutes long), not --quick: on a fast host a quick section could end before
     # the signal, and the run must be stopped, not finished

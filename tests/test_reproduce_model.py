@@ -53,7 +53,8 @@ def test_report_puts_the_paper_beside_the_kit(tmp_path):
 
 
 def test_a_partial_run_keeps_the_other_sections(tmp_path):
-    (tmp_path / "results.json").write_text(json.dumps({"ekf": {"seeds": 3}, "timings_s": {"ekf": 1.0}}))
+    (tmp_path / "results.json").write_text(json.dumps({"sma_lab_version": "0", "ekf": {"seeds": 3},
+                                                         "timings_s": {"ekf": 1.0}}))
     assert main(["reproduce", "--out", str(tmp_path), "--quick", "--section", "model"]) == 0
     res = json.loads((tmp_path / "results.json").read_text())
     assert res["ekf"] == {"seeds": 3} and "model" in res

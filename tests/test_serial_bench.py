@@ -542,12 +542,25 @@ def test_emulate_runs_as_a_subprocess_and_identify_bench_drives_it(tmp_path):
     (["emulate", "--listen", "127.0.0.1:0", "--drop", "1.5"], "probability"),
     (["identify-bench", "--port", "socket://127.0.0.1:1", "--out", "X.csv", "--A-f", "80"], "cannot open"),
     (["identify-bench", "--port", "socket://127.0.0.1:1", "--out", "X.txt", "--A-f", "80"], ".csv"),
+    (["identify-bench", "--port", "socket://127.0.0.1:99999", "--out", "X.csv", "--A-f", "80"],
+     "out of range"),
+    (["identify-bench", "--port", "socket://127.0.0.1", "--out", "X.csv", "--A-f", "80"], "socket://HOST:PORT"),
+    (["identify-bench", "--port", "socket://:5555", "--out", "X.csv", "--A-f", "80"], "socket://HOST:PORT"),
 ])
 def test_cli_bad_input_exits_2_with_one_line(argv, word, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and word in err and err.startswith(f"sma-lab {argv[0]}: error:")
+
+
+def test_an_A_f_below_the_measured_ambient_names_the_kept_log(tmp_path, capsys):
+    out = tmp_path / "ib.csv"
+    with emulator() as server:
+        assert main(["identify-bench", "--port", server.url, "--out", str(out), "--A-f", "-5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "measured ambient" in err, err
+    assert f"kept in {out}: give another --out" in err and out.is_file()
 
 
 def test_identify_bench_refuses_an_existing_log_before_connecting(tmp_path, capsys):

@@ -108,15 +108,39 @@ def test_random_samples_and_parts():
 
 
 # --- running: serial, errors, the kinds -----------------------------------------------------------------
-def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path):
-    g = {"fixed": {"plant": "paper", "step_s": 2.0}, "vary": {"controller": ["EKF-MPC"], "Nc": [5, 20]},
+def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    kind = sweep.KINDS["closed_loop"]
+    real = kind.run
+
+    def fails_at_nc_10(p, *stages, **kw):  # a point that fails only when it runs
+        if p["Nc"] == 10:
+            raise ValueError("the solver could not start (a failure of this point alone)")
+        return real(p, *stages, **kw)
+
+    monkeypatch.setattr(kind, "run", fails_at_nc_10)
+    g = {"fixed": {"plant": "paper", "step_s": 2.0}, "vary": {"controller": ["EKF-MPC"], "Nc": [5, 10]},
          "seeds": 1}
     res = sweep.run_sweep(g, tmp_path / "s", serial=True, **QUIET)
     t = res.table.set_index("Nc")
     assert t.loc[5, "status"] == "ok" and np.isfinite(t.loc[5, "rmse"])
-    assert t.loc[20, "status"] == "error" and "Nc must be <= Np" in t.loc[20, "error"]
+    assert t.loc[10, "status"] == "error" and "could not start" in t.loc[10, "error"]
     assert res.errors == 1 and res.complete
     assert json.loads((tmp_path / "s" / "sweep.json").read_text())["errors"] == 1
+
+
+@pytest.mark.parametrize("grid, words", [
+    ({"fixed": {"controller": "EKF-MPC", "Np": 3, "Nc": 5}}, ("Nc (5) must be <= Np (3)",)),
+    ({"fixed": {"controller": "PID", "kp_scale": 2.0}, "vary": {"kp_scale": [0.5, 1.0]}},
+     ("'kp_scale' both fixed and varied",)),
+    ({"fixed": "x"}, ("grid.fixed must be an object of knobs", "str")),
+    ({"fixed": None}, ("grid.fixed must be an object of knobs",)),
+    ({"vary": [1]}, ("grid.vary must be an object of knobs", "list")),
+    ({"sample": {"n": 2, "space": 5}}, ("grid.sample must be",)),
+])
+def test_a_grid_that_cannot_be_run_as_written_is_refused_when_loaded(grid, words):
+    with pytest.raises(ValueError) as e:
+        sweep.expand(grid)
+    assert all(w in str(e.value) for w in words), str(e.value)
 
 
 def test_ekf_and_fit_points():

@@ -46,13 +46,19 @@ def test_search_extends_an_edge_and_ends_inside(monkeypatch):
     assert len(res["points"]) == len({(p["Kp"], p["Ti"]) for p in res["points"]})  # each point once
 
 
-def test_a_sweep_whose_every_point_fails_is_ranked_not_raised():
-    # Nc > Np is refused inside each run: every point of the sweep fails, and the table says so
+def test_a_sweep_whose_every_point_fails_is_ranked_not_raised(monkeypatch):
+    # every run of the sweep fails when it runs (here the solver cannot start): the table says so
+    kind = sweep.KINDS["closed_loop"]
+
+    def fails(p, *stages, **kw):
+        raise RuntimeError("the solver could not start")
+
+    monkeypatch.setattr(kind, "run", fails)
     fixed = {"plant": "paper", "staircase": "tuning", "step_s": 2.0}
-    tab = sweep.tuning_table("EKF-MPC", {"Nc": [30]}, fixed, [101], score=sweep.tv_score(0.01, 1.0),
+    tab = sweep.tuning_table("EKF-MPC", {"Nc": [5]}, fixed, [101], score=sweep.tv_score(0.01, 1.0),
                              serial=True, log=lambda s: None)
     assert list(tab["n"]) == [0] and list(tab["errors"]) == [1] and tab["score_mean"].isna().all()
-    assert "Nc must be <= Np" in tab.attrs["points"]["error"].iloc[0]
+    assert "could not start" in tab.attrs["points"]["error"].iloc[0]
 
 
 def test_search_goes_on_past_a_sweep_whose_every_point_failed(monkeypatch):
@@ -288,6 +294,29 @@ def test_tune_stores_a_document_that_loads_and_regenerates(tmp_path):
     assert pid["on_edge"] == [] or pid["extended"]
 
 
+def test_tune_refuses_an_out_it_would_lose_before_any_run(tmp_path, capsys):
+    from sma_lab.cli import main
+
+    def refused(out, *words):
+        before = out.read_bytes()
+        rc = main(["tune", "--plant", "paper", "--quick", "--only", "PID", "--out", str(out)])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1 and all(w in err for w in words), err
+        assert out.read_bytes() == before
+
+    for name, text in (("results.csv", "time_s,k\n0,80\n"), ("list.json", "[1]\n"),
+                       ("compare.json", '{"rig": null, "control": {}}\n')):
+        (tmp_path / name).write_text(text)
+        refused(tmp_path / name, str(tmp_path / name), "not a tuning", "--force")
+    other = tmp_path / "other.json"  # a tuning, of another objective: not updated, not replaced
+    other.write_text(json.dumps({"rig_params": None, "quick": True, "screen": True, "controllers": {},
+                                 "objective": {"tv_cost": 0.3, "lc_cost": 0.0}}))
+    refused(other, "another plant, run length or objective", "--force")
+    doc = tp.tune("paper", out=other, quick=True, controllers=("PID",), force=True, log=lambda s: None)
+    stored = json.loads(other.read_text())["controllers"]["PID"]
+    assert stored["chosen"] == doc["controllers"]["PID"]["chosen"]
+
+
 def test_a_rig_file_becomes_sweep_knobs_even_when_its_bands_move_together():
     from sma_lab.plants.rig import load_rig_params
 
@@ -463,11 +492,16 @@ def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, 
     assert main(["tune", "--quick", "--only", "PID", "--lc-cost", "-1", "--out", "bad.json"]) == 2
     assert capsys.readouterr().err.strip() == "sma-lab tune: error: --lc-cost must be >= 0, got -1.0"
     assert not (tmp_path / "bad.json").exists()
-    assert main(["tune", "--quick", "--only", "Feedforward", "--lc-cost", "1"]) == 0
+    # a tuning of another objective in the file is not lost: refused before any run, then --force
+    before = (tmp_path / "paper.quick.tuning.json").read_bytes()
+    assert main(["tune", "--quick", "--only", "Feedforward", "--lc-cost", "1"]) == 2
+    assert "another plant, run length or objective" in capsys.readouterr().err
+    assert (tmp_path / "paper.quick.tuning.json").read_bytes() == before
+    assert main(["tune", "--quick", "--only", "Feedforward", "--lc-cost", "1", "--force"]) == 0
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
     assert doc["objective"]["lc_cost"] == 1.0 and doc["command"].endswith("--quick --lc-cost 1")
     assert list(doc["controllers"]) == ["Feedforward"]  # the PID of another objective is not kept
-    args = ["tune", "--quick", "--only", "PID", "--tv-cost", "0.3", "--lc-cost", "1"]
+    args = ["tune", "--quick", "--only", "PID", "--tv-cost", "0.3", "--lc-cost", "1", "--force"]
     assert main(args + ["--no-screen"]) == 0
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
     assert doc["objective"]["tv_cost"] == 0.3
@@ -487,9 +521,11 @@ def test_a_quick_tune_leaves_the_stored_tuning_as_it_was(tmp_path, monkeypatch, 
     h = doc["controllers"]["PID"]["screen"]
     assert h["n"] == 1 and h["lc_worst"] >= 0 and h["rmse_mean"] > 0 and h["tv_reference"] is None
     assert len(h["input_tv_levels"]) == len(tp.SCREEN_LEVELS) - 1 and h["passed"] == (h["lc_worst"] <= 1.0)
-    # a document of the other kind of round is not merged into
-    assert main(["tune", "--quick", "--only", "Feedforward", "--tv-cost", "0.3", "--lc-cost", "1",
-                 "--no-screen"]) == 0
+    # a document of the other kind of round is not merged into (nor replaced without --force)
+    other_round = ["tune", "--quick", "--only", "Feedforward", "--tv-cost", "0.3", "--lc-cost", "1",
+                   "--no-screen"]
+    assert main(other_round) == 2
+    assert main(other_round + ["--force"]) == 0
     doc = json.loads((tmp_path / "paper.quick.tuning.json").read_text(encoding="utf-8"))
     assert list(doc["controllers"]) == ["Feedforward"]
 

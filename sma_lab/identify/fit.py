@@ -328,7 +328,9 @@ def read_fit_columns(path, input_col: str, output_col: str, *, flip_output: bool
         if col not in table:
             raise ValueError(f"{path}: no column {col!r} for {role}; available: {', '.join(table)}")
     if time_col is None:
-        time_col = next((c for c in table if c.lower() in TIME_COLUMNS), None)
+        # a column fitted is never taken for time: "T", a temperature, is not the time "t"
+        time_col = next((c for c in table if c.lower() in TIME_COLUMNS
+                         and c not in (input_col, output_col)), None)
     elif time_col not in table:
         raise ValueError(f"{path}: no time column {time_col!r}; available: {', '.join(table)}")
     if time_col is not None:

@@ -310,6 +310,22 @@ class _Geometry:
     source: str
 
 
+def _check_socket_url(url: str) -> None:
+    """A socket:// URL must name a host and a port in 1-65535 (pyserial's own messages for a bad
+    one name its internals, not the URL's mistake)."""
+    from urllib.parse import urlsplit
+
+    if not url.strip().lower().startswith("socket://"):
+        return
+    try:
+        parts = urlsplit(url.strip())
+        port = parts.port
+    except ValueError as e:
+        raise ValueError(f"cannot open {url}: {e} (socket://HOST:PORT)") from None
+    if not parts.hostname or port is None or not 1 <= port <= 65535:
+        raise ValueError(f"cannot open {url}: a socket URL is socket://HOST:PORT, the port in 1-65535")
+
+
 class SerialBench:
     """A bench over a serial link, a Plant (module docstring: interface, timing, logging, safety).
 
@@ -371,6 +387,7 @@ class SerialBench:
             import serial
         except ImportError:  # pragma: no cover - a runtime dependency
             raise ImportError("SerialBench needs pyserial: pip install pyserial") from None
+        _check_socket_url(url)
         try:
             port = serial.serial_for_url(url, baudrate=BAUD_RATE, timeout=min(_POLL_S, timeout_s),
                                          write_timeout=1.0)

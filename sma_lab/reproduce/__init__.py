@@ -56,6 +56,28 @@ def _previous_results(path: Path) -> dict:
     return old
 
 
+def _check_not_foreign(out: Path) -> None:
+    """Refuse a folder whose results.json or report.html another program (or a person) wrote: the
+    run replaces both, and only its own may be replaced."""
+    res, rep = out / "results.json", out / "report.html"
+    if res.is_file():
+        try:
+            old = read_json(res, "results.json")
+        except ValueError as e:
+            raise ValueError(f"{e}; move it away or give another --out") from None
+        if not isinstance(old, dict) or "sma_lab_version" not in old:
+            what = "a JSON object without sma_lab_version" if isinstance(old, dict) else type(old).__name__
+            raise ValueError(f"{res}: not the results.json of sma-lab reproduce (expected its JSON object, "
+                             f"with sma_lab_version; got {what}); move it away or give another --out")
+    if rep.is_file():
+        try:
+            head = rep.read_text(encoding="utf-8", errors="replace")[:400]
+        except OSError as e:
+            raise ValueError(f"{rep}: cannot be read ({e}); move it away or give another --out") from None
+        if "<title>sma-lab report</title>" not in head:
+            raise ValueError(f"{rep}: not a report of sma-lab reproduce; move it away or give another --out")
+
+
 def reproduce(out, quick: bool = False, sections=None, log=None, compiled: bool = False) -> dict:
     """Run the sections (default all) and write out/results.json, the figures and report.html.
 
@@ -91,6 +113,7 @@ def reproduce(out, quick: bool = False, sections=None, log=None, compiled: bool 
         if unknown:
             raise ValueError(f"unknown section(s) {', '.join(unknown)}; choose from {', '.join(SECTIONS)}")
     out = check_output_dir(out, "--out")
+    _check_not_foreign(out)
     results = {"sma_lab_version": __version__, "quick": bool(quick)}
     timings = {}
     previous = out / "results.json"

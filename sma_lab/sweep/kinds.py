@@ -205,11 +205,18 @@ def _run_closed_loop(p: dict, setup, tuning, seeds: np.random.SeedSequence) -> d
     return row
 
 
+def _check_closed_loop(where: str, p: dict) -> None:
+    if "Nc" in p and "Np" in p and p["Nc"] > p["Np"]:
+        raise ValueError(f"{where}: Nc ({p['Nc']}) must be <= Np ({p['Np']}): the plan's moves lie "
+                         "inside its horizon")
+
+
 KINDS["closed_loop"] = PointKind(
     "closed_loop", _run_closed_loop,
     "one closed-loop run (sma_lab.loop.run) of a controller on a plant through the Table 5 staircase",
     stages=(Stage("setup", _setup_key, _stage_setup), Stage("pid_tuning", _tuning_key, _stage_tuning)),
-    cost=lambda p: p["step_s"] * (p["Np"] if _is_mpc(p) else 1.0))  # an MPC solve grows with Np
+    cost=lambda p: p["step_s"] * (p["Np"] if _is_mpc(p) else 1.0),  # an MPC solve grows with Np
+    check=_check_closed_loop)
 for _k in (
     Knob("seed", 0, _seed, "replicate",
          "noise realisation (with the other non-method knobs: the point's SeedSequence)"),

@@ -102,6 +102,8 @@ def _resolve(kind: PointKind, given: dict, where: str, used: set) -> dict:
             used.add(name)
         if v is not None:
             p[name] = v
+    if kind.check is not None:
+        kind.check(where, p)
     return p
 
 
@@ -171,11 +173,17 @@ def expand(grid: dict) -> list[Point]:
                              f"(known: {', '.join(GRID_KEYS)})")
         kind_name = g.get("kind", inherit.get("kind", "closed_loop"))
         kind = KINDS[check_choice(f"{where}.kind", kind_name, tuple(KINDS))]
+        for label in ("fixed", "vary"):
+            if not isinstance(g.get(label, {}), dict):
+                raise ValueError(f"{where}.{label} must be an object of knobs, got "
+                                 f"{type(g[label]).__name__}")
         fixed = {**inherit.get("fixed", {}), **g.get("fixed", {})}
         vary = g.get("vary", {})
+        both = sorted(set(g.get("fixed", {})) & set(vary))
+        if both:  # one of the two would be dropped without a word
+            raise ValueError(f"{where}: knob {', '.join(map(repr, both))} both fixed and varied; give it "
+                             "in one of them")
         for label, d in (("fixed", fixed), ("vary", vary)):
-            if not isinstance(d, dict):
-                raise ValueError(f"{where}.{label} must be an object of knobs")
             bad = sorted(set(d) - set(kind.knobs))
             if bad:
                 raise ValueError(f"{where}.{label}: unknown knob {', '.join(map(repr, bad))} for kind "
@@ -189,7 +197,8 @@ def expand(grid: dict) -> list[Point]:
         draws = [{}]
         if "sample" in g:
             s = g["sample"]
-            if not isinstance(s, dict) or set(s) - {"n", "seed", "space"} or "space" not in s:
+            if not isinstance(s, dict) or set(s) - {"n", "seed", "space"} or "space" not in s \
+                    or not isinstance(s["space"], dict):
                 raise ValueError(f"{where}.sample must be {{'n': N, 'seed': S, 'space': {{knob: spec}}}}")
             bad = sorted(set(s["space"]) - set(kind.knobs))
             if bad:

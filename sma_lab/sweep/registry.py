@@ -68,7 +68,9 @@ class PointKind:
     """A kind of point: its knobs (in column order), shared stages and the point runner.
 
     run(point, *stage_outputs, seeds) -> dict of metrics, where seeds is the point's
-    numpy.random.SeedSequence. cost(point) -> a rough relative run time (any unit, same kind
+    numpy.random.SeedSequence. check(where, point), optional: raises ValueError for a point whose
+    knobs are each valid but not together (so a grid is refused when it is loaded, not point by
+    point in the results). cost(point) -> a rough relative run time (any unit, same kind
     only), or None: on Dask the costly points start first, so that a short point, not a long one,
     is what the last busy worker runs while the others wait (longest-first list scheduling,
     _run_on_dask).
@@ -80,6 +82,7 @@ class PointKind:
     knobs: dict = field(default_factory=dict)
     stages: tuple = ()
     cost: object = None
+    check: object = None
 
 
 KINDS: dict[str, PointKind] = {}
