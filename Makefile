@@ -4,6 +4,8 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 PORT   ?= 8888
+# the notebook `make lab` opens: the student copy (instructors: NOTEBOOK=notebooks/00_start_here.ipynb)
+NOTEBOOK ?= student/00_start_here.ipynb
 JOBS   ?= 2
 # Jupyter refuses to run as root unless told; containers and CI machines often are root.
 ROOT_ARGS := $(if $(filter 0,$(shell id -u)),--allow-root)
@@ -26,7 +28,7 @@ $(STAMP): pyproject.toml
 
 lab: $(STAMP)
 	$(BIN)/jupyter lab --ip=127.0.0.1 --port=$(PORT) \
-	  --ServerApp.root_dir=. $(ROOT_ARGS) $(LAB_ARGS) notebooks/00_start_here.ipynb
+	  --ServerApp.root_dir=. $(ROOT_ARGS) $(LAB_ARGS) $(NOTEBOOK)
 
 # The notebooks (the longest runs) go first and idle workers steal queued tests, so the long
 # runs do not end up queued behind each other at the end.

@@ -41,6 +41,11 @@ DEFAULT_ATOL = 1e-6
 class SelfCheckError(AssertionError):
     """A self-check found a value that is not right yet (the message names it)."""
 
+    def _render_traceback_(self) -> list[str]:
+        # IPython shows what this returns instead of the traceback: the student's mistake is the
+        # message, not the package's frames it passed through
+        return [f"SelfCheckError: {self}"]
+
 
 def answers_path() -> Path:
     """The answer file in use.

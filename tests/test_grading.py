@@ -67,6 +67,8 @@ def test_check_records_then_passes_and_fails_without_revealing(tmp_path, monkeyp
         with pytest.raises(selfcheck.SelfCheckError, match=re.escape(what)) as e:
             selfcheck.check("99.2", atol=1e-3, **vals)
         assert "0.123" not in str(e.value)
+        # in a notebook IPython shows this one line instead of the package's frames
+        assert e.value._render_traceback_() == [f"SelfCheckError: {e.value}"]
     with pytest.raises(selfcheck.SelfCheckError, match="no stored answer"):
         selfcheck.check("99.9", x=1.0)
     assert not selfcheck.passed("99.3", eps=3e-3, rtol=0.02)

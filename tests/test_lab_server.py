@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 STAMP = ".venv/.installed"  # the Makefile's set-up stamp
 START_TIMEOUT_S = 60.0
 PORT_ATTEMPTS = 3  # free ports tried, should another process take one before the server binds it
-FIRST_NOTEBOOK = "notebooks/00_start_here.ipynb"
+FIRST_NOTEBOOK = "student/00_start_here.ipynb"  # what a student opens first
 
 
 def _free_port() -> int:
