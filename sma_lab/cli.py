@@ -181,7 +181,7 @@ def _cmd_tune(args) -> int:
     from pathlib import Path
 
     from ._checks import check_number
-    from .io import check_output_file
+    from .io import check_output_dir, check_output_file
     from .tuning_protocol import CONTROLLERS, beside, default_out, tune
 
     if args.plant in ("paper", "rig"):
@@ -195,6 +195,8 @@ def _cmd_tune(args) -> int:
             raise ValueError(f"--plant {args.plant}: a rig file may not be named {name}.json")
     out = default_out(name, args.quick, rig_file) if args.out is None else Path(args.out)
     check_output_file(out, "--out", overwrite=True, inputs=inputs)
+    if args.cache is not None:
+        check_output_dir(args.cache, "--cache")  # before the tuning starts, not at its first sweep
     before = _file_state(out)
 
     def interrupted() -> str:  # the document is written once, at the end; the cache's runs as they come

@@ -227,6 +227,9 @@ def _read_table(path, sep: str | None = None, columns=None) -> _Table:
         if sep is None:
             sep = "," if "," in s else "whitespace"
         names = _split(s, sep)
+        if len(names) == 1 and any(c in s for c in ";|"):  # another separator: say so, not "not a number"
+            raise ValueError(f"{path}, line {no}: one header field, {s[:40]!r}: separate the columns "
+                             "by commas or whitespace")
         _check_header(path, no, names, columns)
         table = _Table(path, names, no, None, comments)
         table.data = _fast_rows(path, no, sep, len(names))

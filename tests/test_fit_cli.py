@@ -96,6 +96,13 @@ def test_a_temperature_named_T_is_not_taken_for_the_time_column(tmp_path, capsys
            "column 't' does not increase")
 
 
+def test_a_semicolon_separated_file_is_named_as_such(tmp_path, capsys):
+    T, y = _loop()
+    f = _table(tmp_path / "semi.csv", T, y, sep=";")
+    _fails(capsys, ["fit", str(f), "--input", "Temperature", "--output", "Strain", "--json",
+                    str(tmp_path / "o.json")], "one header field", "commas or whitespace")
+
+
 def test_existing_json_is_kept_unless_force(tmp_path, capsys):
     T, y = _loop()
     f = _table(tmp_path / "loop.txt", T, y)

@@ -308,6 +308,10 @@ def test_tune_refuses_an_out_it_would_lose_before_any_run(tmp_path, capsys):
                        ("compare.json", '{"rig": null, "control": {}}\n')):
         (tmp_path / name).write_text(text)
         refused(tmp_path / name, str(tmp_path / name), "not a tuning", "--force")
+    (tmp_path / "cache_file").write_text("x")
+    rc = main(["tune", "--quick", "--only", "PID", "--out", str(tmp_path / "new.json"), "--cache",
+               str(tmp_path / "cache_file")])
+    assert rc == 2 and "--cache" in capsys.readouterr().err and not (tmp_path / "new.json").exists()
     other = tmp_path / "other.json"  # a tuning, of another objective: not updated, not replaced
     other.write_text(json.dumps({"rig_params": None, "quick": True, "screen": True, "controllers": {},
                                  "objective": {"tv_cost": 0.3, "lc_cost": 0.0}}))
