@@ -225,12 +225,15 @@ def check(key: str, *, atol=None, rtol=None, quiet: bool = False, **values) -> b
     missing = sorted(set(stored) - set(values))
     if missing:
         raise SelfCheckError(f"{exercise_label(key)}: check() also needs {', '.join(missing)}")
+    wrong = []  # every value that is not right yet, so that one run says all of them
     for name, value in values.items():
         if name not in stored:
             raise SelfCheckError(f"{exercise_label(key)}: `{name}` is not part of this exercise")
         msg = _compare(key, name, value, stored[name])
         if msg is not None:
-            raise SelfCheckError(f"{exercise_label(key)}: {msg}")
+            wrong.append(msg)
+    if wrong:
+        raise SelfCheckError(f"{exercise_label(key)}: {'; '.join(wrong)}")
     if not quiet:
         print(f"{exercise_label(key)} passed")
     return True

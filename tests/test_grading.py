@@ -69,6 +69,10 @@ def test_check_records_then_passes_and_fails_without_revealing(tmp_path, monkeyp
         assert "0.123" not in str(e.value)
         # in a notebook IPython shows this one line instead of the package's frames
         assert e.value._render_traceback_() == [f"SelfCheckError: {e.value}"]
+    with pytest.raises(selfcheck.SelfCheckError) as e:  # every wrong value named, in one line
+        selfcheck.check("99.2", atol=1e-3, x=0.13, n=10, flags=[True, False], shift={50: -3.2, 100: 0.0})
+    assert "`x` is not right yet" in str(e.value) and "`n` is not right yet" in str(e.value)
+    assert "flags" not in str(e.value) and "\n" not in str(e.value)
     with pytest.raises(selfcheck.SelfCheckError, match="no stored answer"):
         selfcheck.check("99.9", x=1.0)
     assert not selfcheck.passed("99.3", eps=3e-3, rtol=0.02)
