@@ -169,8 +169,10 @@ def _cmd_compare(args) -> int:
     worst = {n: v for n, c in doc["controllers"].items()
              if (v := c["average"].get("limit_cycle_pp_max")) is not None}
     if worst:
+        short = args.quick  # --quick's levels are no longer than the window judged
         print("worst limit cycle (any seed and level) " + ", ".join(f"{n} {v:.2f}" for n, v in worst.items())
-              + " N/m")
+              + " N/m" + (" (--quick's 10 s levels: the window is the whole level, so this is the step's "
+                          "transient, not a hunt)" if short else ""))
     if doc.get("tuning"):
         print(f"tuning: {doc['tuning']}")
     return 0
@@ -227,6 +229,9 @@ def _cmd_tune(args) -> int:
         ext = f"; extended {len(r['extended'])}x" if r["extended"] else ""
         if r.get("screen") and r["screen"]["lc_worst"] is not None:
             ext += f"; screening round's worst limit cycle {r['screen']['lc_worst']:.2f} N/m"
+            if r["screen"].get("passed") is False:  # pick() kept the best of those that failed
+                ext += " (no candidate passed the screen: the best score kept" + (
+                    "; --quick's 10 s levels judge the step's transient" if args.quick else "") + ")"
         print(f"{c}: {r['chosen']} score {r['score']:.4f} N/m{ext}")
     print(f"wrote {out} ({doc['wall_s']} s)")
     if params is not None:  # a rig file: how to score it (compare finds the default full run's file)
@@ -397,9 +402,12 @@ def _cmd_sweep(args) -> int:
                               progress=not args.no_progress,
                               log=lambda m: print(m, file=sys.stderr, flush=True))
     except KeyboardInterrupt:
-        done = len(list((__import__("pathlib").Path(args.out) / "points").glob("*.json")))
-        print(f"sma-lab sweep: interrupted; {done} points are saved in {args.out}; rerun the same command "
-              "to compute only the missing ones", file=sys.stderr)
+        from pathlib import Path
+
+        done = len(list((Path(args.out) / "points").glob("*.json")))
+        say = (f"{done} points are saved in {args.out}; rerun the same command to compute only the "
+               "missing ones") if done else "no point was finished yet; rerun the same command to start"
+        print(f"sma-lab sweep: interrupted; {say}", file=sys.stderr)
         return 130
     tables = ", ".join(f"{args.out}/{t}" for t in json.loads((res.out / "sweep.json").read_text())["tables"])
     print(f"{len(res.table)} rows ({res.errors} errors) in {tables}")

@@ -311,11 +311,33 @@ name = {name!r}
 points = {points}
 
 SELF_CHECK = {source!r}
+# this notebook's answers file as recorded when the autograder was built (salted hashes, no
+# solution; base64 so that its tolerances read as no numbers): the grading machine's installed kit
+# may carry other answers
+ANSWERS = {answers!r}
 
 
 @test_case(points={points}, hidden=False)
 def test_self_check(env):
-    exec(compile(SELF_CHECK, {name!r}, "exec"), env)
+    import base64
+    import os
+    import tempfile
+
+    from sma_lab.selfcheck import ANSWERS_ENV
+
+    before = os.environ.get(ANSWERS_ENV)
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, "answers.json")
+        with open(path, "wb") as f:
+            f.write(base64.b64decode(ANSWERS))
+        os.environ[ANSWERS_ENV] = path
+        try:
+            exec(compile(SELF_CHECK, {name!r}, "exec"), env)
+        finally:
+            if before is None:
+                os.environ.pop(ANSWERS_ENV, None)
+            else:
+                os.environ[ANSWERS_ENV] = before
 '''
 
 OTTER_REQUIREMENTS = "sma-lab @ git+https://github.com/sma-lab/sma-lab\n"
@@ -325,7 +347,10 @@ def otter_tests(nb, stem: str) -> dict[str, str]:
     """The otter-grader test files of a notebook, one per exercise.
 
     Each test runs the exercise's SELF-CHECK cell (which holds no solution) in the graded
-    notebook's environment and is worth one point.
+    notebook's environment against this notebook's entries of the answer file in use now
+    (``selfcheck.answers_path()``, embedded in the test: an exercise changed and re-recorded with
+    ``sma-lab answers`` is graded by its new answers wherever the kit comes from), and is worth
+    one point.
 
     Parameters
     ----------
@@ -339,13 +364,24 @@ def otter_tests(nb, stem: str) -> dict[str, str]:
     dict
         {file name: the test file's source}.
     """
+    import base64
+    import json
+
+    from .io import json_text
+    from .selfcheck import answers_path
+
+    prefix = notebook_prefix(stem)
+    path = answers_path()
+    table = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+    mine = {k: v for k, v in table.items() if k.rsplit(".", 1)[0] == prefix}
+    answers = base64.b64encode(json_text(mine).encode("utf-8")).decode("ascii")
     tests = {}
     for ex in exercises(nb):
         if ex.check_cell is None:
             raise ValueError(f"{stem}: exercise {ex.number} has no SELF-CHECK cell")
-        name = f"{notebook_prefix(stem)}_ex{ex.number}"
+        name = f"{prefix}_ex{ex.number}"
         tests[f"{name}.py"] = _OTTER_TEST.format(title=f"{stem}, exercise {ex.number}", name=name, points=1,
-                                                 source=_src(nb["cells"][ex.check_cell]))
+                                                 source=_src(nb["cells"][ex.check_cell]), answers=answers)
     return tests
 
 

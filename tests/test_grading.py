@@ -6,7 +6,9 @@ The grading test runs only each notebook's exercise section (its first code cell
 gets full marks, the untouched student copy zero.
 """
 
+import base64
 import json
+import os
 import re
 from pathlib import Path
 
@@ -152,6 +154,22 @@ def test_autograder_gives_full_marks_to_the_instructor_and_zero_to_the_student(p
         score, possible = grade(sub, zip_path)
         assert possible == n
         assert score == want, f"{path.name}: the {who} copy scored {score} of {possible}"
+
+
+def test_an_autograders_tests_grade_by_the_answers_they_were_built_with(tmp_path, monkeypatch):
+    nb = nbformat.read(ROOT / "notebooks" / "01_thermal_model.ipynb", as_version=4)
+    src = otter_tests(nb, "01_thermal_model")["01_ex1.py"]
+    mod = {}  # the test module, its otter decorator replaced by a plain one
+    exec(compile(src.replace("from otter.test_files import test_case",
+                             "test_case = lambda **kw: (lambda f: f)"), "01_ex1", "exec"), mod)
+    table = json.loads(selfcheck.answers_path().read_text(encoding="utf-8"))
+    embedded = json.loads(base64.b64decode(mod["ANSWERS"]))
+    assert embedded == {k: v for k, v in table.items() if k.rsplit(".", 1)[0] == "01"} and "01.1" in embedded
+    # a grading machine whose installed kit has none of these answers: the embedded ones decide
+    monkeypatch.setenv(selfcheck.ANSWERS_ENV, str(tmp_path / "none.json"))
+    with pytest.raises(selfcheck.SelfCheckError, match="`Ts_1C` is not right yet"):
+        mod["test_self_check"]({"Ts_1C": -1.0})
+    assert os.environ[selfcheck.ANSWERS_ENV] == str(tmp_path / "none.json")  # put back as it was
 
 
 # --- the figure rule ---------------------------------------------------------------------------
