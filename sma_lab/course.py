@@ -632,7 +632,8 @@ def build_site(src_dir, out_dir, execute: bool = True, timeout: int = 600, names
                     os.environ.pop("TQDM_DISABLE", None)
                 else:
                     os.environ["TQDM_DISABLE"] = saved
-        body, _ = exporter.from_notebook_node(nb)
+        # the page's <title> is the notebook's own (nbconvert's default is "Notebook")
+        body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": _title(nb, path.stem)}})
         page = out_dir / f"{path.stem}.html"
         atomic_write_text(page, body, overwrite=True)
         pages[page.name] = {"figures": count_figures(body), "image_outputs": count_image_outputs(nb)}

@@ -2,6 +2,7 @@
 
 The course's own notebooks are graded both ways in tests/test_grading.py."""
 
+import re
 from pathlib import Path
 
 import nbformat
@@ -143,6 +144,8 @@ def test_site_pages_have_their_figures_and_a_toc(tmp_path):
     assert pages == {"toy.html": {"figures": 1, "image_outputs": 1}}
     index = (tmp_path / "site" / "index.html").read_text()
     assert 'href="toy.html"' in index and "Toy" in index
+    page = (tmp_path / "site" / "toy.html").read_text()
+    assert re.search(r"<title>[^<]*Toy[^<]*</title>", page), re.findall(r"<title>.*?</title>", page)
 
 
 def test_course_pages_carry_every_figure(tmp_path):
