@@ -678,7 +678,8 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
         doc, note = _with_default_rig(doc, setup)
     if doc is not None and pid_tuning is None:
         ctrls, tun = tuned_controllers(setup, doc, mpc_settings, rti, compiled)
-        source = f"{doc.get('path', 'a tuning document')} ({doc.get('command', '?')}){note}"
+        made = f"made by {doc['command']}" if "carried_over_from" in doc else doc.get("command", "?")
+        source = f"{doc.get('path', 'a tuning document')} ({made}){note}"  # carried over: not advice
     else:
         tun = tune_setup_pid(setup, scenario) if pid_tuning is None else pid_tuning
         ctrls = make_controllers(setup, scenario, mpc_settings, tun, rti, compiled=compiled)
