@@ -169,10 +169,10 @@ def _cmd_compare(args) -> int:
     worst = {n: v for n, c in doc["controllers"].items()
              if (v := c["average"].get("limit_cycle_pp_max")) is not None}
     if worst:
-        short = args.quick  # --quick's levels are no longer than the window judged
+        # --quick's levels are no longer than the window judged (metrics.DEFAULT_CYCLE_S)
         print("worst limit cycle (any seed and level) " + ", ".join(f"{n} {v:.2f}" for n, v in worst.items())
               + " N/m" + (" (--quick's 10 s levels: the window is the whole level, so this is the step's "
-                          "transient, not a hunt)" if short else ""))
+                          "transient, not a hunt)" if args.quick else ""))
     if doc.get("tuning"):
         print(f"tuning: {doc['tuning']}")
     return 0
