@@ -405,8 +405,9 @@ def _cmd_sweep(args) -> int:
         from pathlib import Path
 
         done = len(list((Path(args.out) / "points").glob("*.json")))
-        say = (f"{done} points are saved in {args.out}; rerun the same command to compute only the "
-               "missing ones") if done else "no point was finished yet; rerun the same command to start"
+        saved = f"{done} point{'s are' if done > 1 else ' is'} saved in {args.out}"
+        say = (f"{saved}; rerun the same command to compute only the missing ones" if done
+               else "no point was finished yet; rerun the same command to start")
         print(f"sma-lab sweep: interrupted; {say}", file=sys.stderr)
         return 130
     tables = ", ".join(f"{args.out}/{t}" for t in json.loads((res.out / "sweep.json").read_text())["tables"])

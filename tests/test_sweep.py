@@ -225,6 +225,31 @@ def test_an_interrupted_sweep_reruns_only_the_missing_points(tmp_path):
     assert [r["computed"] for r in runs] == [len(saved), total - len(saved), 0]  # every call on record
 
 
+def test_ctrl_c_to_the_terminals_group_stops_a_cluster_sweep_in_one_line(tmp_path):
+    # a terminal's Ctrl-C reaches every process of its group, the Dask workers too
+    grid = _pid_grid(seeds=8, step_s=10.0)
+    (tmp_path / "grid.json").write_text(json.dumps(grid))
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "sma_lab.cli", "sweep", str(tmp_path / "grid.json"), "--out", str(out),
+           "--workers", "2", "--no-progress"]
+    proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 240
+    while not list((out / "points").glob("*.json")):
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() < deadline, "no point finished in time"
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 130, err
+    # the workers never see the signal (each used to print its KeyboardInterrupt); a worker's
+    # heartbeat may still log a closed connection while the cluster shuts down (Dask's own race)
+    assert "KeyboardInterrupt" not in err, err
+    said = [ln for ln in err.splitlines() if ln.startswith("sma-lab sweep:")]
+    assert len(said) == 1 and said[0].startswith("sma-lab sweep: interrupted; "), err
+    assert "saved in" in said[0], err
+
+
 def test_a_worker_killed_mid_sweep_loses_nothing(tmp_path):
     grid = _pid_grid(seeds=6, step_s=10.0, noise_scale=[0.5, 1.0])
     client = sweep.start_cluster(workers=2)

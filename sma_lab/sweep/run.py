@@ -4,10 +4,13 @@ stopped; the LocalCluster; the result table.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import platform
+import signal
+import threading
 import time
 import uuid
 from dataclasses import dataclass
@@ -129,10 +132,27 @@ def start_cluster(workers: int | None = None, scheduler: str | None = None):
     config = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
     config.update({key: ours for key, (dask_default, ours) in QUIET_HOUSEKEEPING.items()
                    if str(dask.config.get(key, dask_default)) == dask_default})
-    with dask.config.set(config):
+    with dask.config.set(config), _children_ignore_sigint():
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=dict(THREAD_ENV),
                                dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster)
+
+
+@contextlib.contextmanager
+def _children_ignore_sigint():
+    """Start the workers with Ctrl-C ignored, which they inherit. A terminal's Ctrl-C reaches every
+    process of its group, and each worker would print its own traceback (about 70 lines for two);
+    so only this process takes it, and stops them (stop_cluster). The price: a Ctrl-C in the few
+    seconds the cluster takes to start is not seen (a blocked signal, which would be held, is not
+    kept blocked by the workers' start)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # a signal's disposition can only be set from the main thread
+        return
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
 
 
 def stop_cluster(client) -> None:
