@@ -21,7 +21,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from .io import atomic_write_text
+from .io import atomic_write_text, read_json
 
 BEGIN, END, CHECK = "# BEGIN SOLUTION", "# END SOLUTION", "# SELF-CHECK"
 STUB_MARK = "# YOUR CODE HERE"
@@ -278,9 +278,9 @@ def record_answers(src_dir, answers, names=None, log=None, timeout: int = 900) -
         raise ValueError(f"no notebooks in {src_dir}")
     if answers.exists():  # read before any run: a file that is not an answers table is not replaced
         try:
-            table = json.loads(answers.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, ValueError) as e:
-            raise ValueError(f"{answers}: not an answers table (JSON: {e}); give another --out") from None
+            table = read_json(answers, "answers table")
+        except ValueError as e:
+            raise ValueError(f"{e} (not an answers table); give another --out") from None
         if not isinstance(table, dict):
             raise ValueError(f"{answers}: not an answers table (a JSON object of hashed answers); give "
                              "another --out")

@@ -803,13 +803,13 @@ def _existing_tuning(out: Path, params, quick: bool, prices: tuple, screen_round
                      force: bool) -> dict | None:
     """The tuning already in ``out`` when it is one of this plant, run length and objective (its
     other controllers are kept), else None; a file that is anything else is refused unless force."""
-    import json
+    from .io import read_json
 
     if not out.is_file():
         return None
     try:
-        old = json.loads(out.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
+        old = read_json(out, "tuning")
+    except ValueError:  # unreadable or not JSON: not a tuning either
         old = None
     if not isinstance(old, dict) or not isinstance(old.get("controllers"), dict):
         if force:

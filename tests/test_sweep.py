@@ -194,19 +194,25 @@ def test_an_output_folder_of_another_version_of_the_code_is_refused(tmp_path, mo
 
 
 # --- nothing lost: interruption and resume, a killed worker -------------------------------------------
-def test_an_interrupted_sweep_reruns_only_the_missing_points(tmp_path):
-    grid = _pid_grid(seeds=8, step_s=10.0)
+def _sweep_cli_until(tmp_path, grid, workers: int, points: int, **popen):
+    """`sma-lab sweep` of grid in a subprocess, returned once `points` points are saved: (proc, out)."""
     (tmp_path / "grid.json").write_text(json.dumps(grid))
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-m", "sma_lab.cli", "sweep", str(tmp_path / "grid.json"), "--out", str(out),
-           "--workers", "1", "--no-progress"]
-    proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True)
+           "--workers", str(workers), "--no-progress"]
+    proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True, **popen)
     deadline = time.monotonic() + 240
-    while len(list((out / "points").glob("*.json"))) < 3:
+    while len(list((out / "points").glob("*.json"))) < points:
         assert proc.poll() is None, proc.stderr.read()
         assert time.monotonic() < deadline, "no point finished in time"
         time.sleep(0.05)
+    return proc, out
+
+
+def test_an_interrupted_sweep_reruns_only_the_missing_points(tmp_path):
+    grid = _pid_grid(seeds=8, step_s=10.0)
+    proc, out = _sweep_cli_until(tmp_path, grid, workers=1, points=3)
     proc.send_signal(signal.SIGINT)
     err = proc.communicate(timeout=120)[1]
     assert proc.returncode == 130, err
@@ -227,18 +233,8 @@ def test_an_interrupted_sweep_reruns_only_the_missing_points(tmp_path):
 
 def test_ctrl_c_to_the_terminals_group_stops_a_cluster_sweep_in_one_line(tmp_path):
     # a terminal's Ctrl-C reaches every process of its group, the Dask workers too
-    grid = _pid_grid(seeds=8, step_s=10.0)
-    (tmp_path / "grid.json").write_text(json.dumps(grid))
-    out = tmp_path / "out"
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "sma_lab.cli", "sweep", str(tmp_path / "grid.json"), "--out", str(out),
-           "--workers", "2", "--no-progress"]
-    proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.monotonic() + 240
-    while not list((out / "points").glob("*.json")):
-        assert proc.poll() is None, proc.stderr.read()
-        assert time.monotonic() < deadline, "no point finished in time"
-        time.sleep(0.05)
+    proc, _ = _sweep_cli_until(tmp_path, _pid_grid(seeds=8, step_s=10.0), workers=2, points=1,
+                               start_new_session=True)
     os.killpg(proc.pid, signal.SIGINT)
     err = proc.communicate(timeout=120)[1]
     assert proc.returncode == 130, err

@@ -45,21 +45,12 @@ SECTIONS = {
 }
 
 
-def _previous_results(path: Path) -> dict:
-    """The results.json of an earlier run, checked: a JSON object with a timings_s object."""
-    old = read_json(path, "results.json")
-    if not isinstance(old, dict):
-        raise ValueError(f"{path}: expected a JSON object of sections, got {type(old).__name__}; "
-                         "move it away or run all sections")
-    if not isinstance(old.get("timings_s", {}), dict):
-        raise ValueError(f"{path}: timings_s must be a JSON object; move the file away or run all sections")
-    return old
-
-
-def _check_not_foreign(out: Path) -> None:
-    """Refuse a folder whose results.json or report.html another program (or a person) wrote: the
-    run replaces both, and only its own may be replaced."""
+def _earlier_run(out: Path) -> dict | None:
+    """The results.json of an earlier run in out (None when there is none), checked before any work:
+    the run replaces results.json and report.html, and only its own may be replaced, so a file
+    another program (or a person) wrote there is refused."""
     res, rep = out / "results.json", out / "report.html"
+    old = None
     if res.is_file():
         try:
             old = read_json(res, "results.json")
@@ -76,6 +67,7 @@ def _check_not_foreign(out: Path) -> None:
             raise ValueError(f"{rep}: cannot be read ({e}); move it away or give another --out") from None
         if "<title>sma-lab report</title>" not in head:
             raise ValueError(f"{rep}: not a report of sma-lab reproduce; move it away or give another --out")
+    return old
 
 
 def reproduce(out, quick: bool = False, sections=None, log=None, compiled: bool = False) -> dict:
@@ -113,13 +105,14 @@ def reproduce(out, quick: bool = False, sections=None, log=None, compiled: bool 
         if unknown:
             raise ValueError(f"unknown section(s) {', '.join(unknown)}; choose from {', '.join(SECTIONS)}")
     out = check_output_dir(out, "--out")
-    _check_not_foreign(out)
+    old = _earlier_run(out)
     results = {"sma_lab_version": __version__, "quick": bool(quick)}
     timings = {}
-    previous = out / "results.json"
-    if sections is not None and previous.exists():
+    if sections is not None and old is not None:
         # a partial run updates its own sections and keeps the others of an earlier run
-        old = _previous_results(previous)
+        if not isinstance(old.get("timings_s", {}), dict):
+            raise ValueError(f"{out / 'results.json'}: timings_s must be a JSON object; move the file away "
+                             "or run all sections")
         results.update({k: v for k, v in old.items() if k in SECTIONS and k not in sections})
         timings.update({k: v for k, v in old.get("timings_s", {}).items() if k not in sections})
     out.mkdir(parents=True, exist_ok=True)
