@@ -13,7 +13,9 @@ integer, a bool or a string is used as it is; arrays and dicts are hashed elemen
 (their shape and keys are stored in clear). A value passes when its quantised form, or one of its
 two neighbours, has the stored hash, i.e. when it is within about one to two steps of the answer.
 On success it prints ``Exercise 2 passed``; otherwise it raises :class:`SelfCheckError` (an
-AssertionError) naming the value that is not right yet, never the expected value.
+AssertionError) naming the value that is not right yet, never the expected value. A self-check
+cell run before its exercise has defined the answer says so in one line (in IPython, see
+:func:`install_name_hint`) instead of showing a ``NameError``'s traceback.
 
 The stored hashes are made from the instructor notebooks, not typed in: ``sma-lab answers``
 runs the exercise sections of the instructor notebooks with the environment variable
@@ -24,10 +26,13 @@ lock (a small integer answer can be found by trying candidates, as it could by g
 
 from __future__ import annotations
 
+import builtins
 import hashlib
 import json
+import linecache
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +50,56 @@ class SelfCheckError(AssertionError):
         # IPython shows what this returns instead of the traceback: the student's mistake is the
         # message, not the package's frames it passed through
         return [f"SelfCheckError: {self}"]
+
+
+_CHECK_KEY = re.compile(r"""check\(\s*["']([0-9a-z]+\.[0-9]+)["']""")
+
+
+def _name_hint(shell, etype, value, tb, tb_offset=None) -> None:
+    """IPython's handler for a NameError (it shows the error itself): one line when a self-check
+    cell's own code names an answer its exercise has not defined yet, the usual traceback for any
+    other NameError."""
+    last = tb
+    while last.tb_next is not None:
+        last = last.tb_next
+    frame = last.tb_frame
+    # the cell's top-level code, not a function the check calls (a NameError there is a bug in it)
+    source = "".join(linecache.getlines(frame.f_code.co_filename))
+    if frame.f_code.co_name == "<module>" and frame.f_globals is shell.user_ns and "# SELF-CHECK" in source:
+        key = _CHECK_KEY.search(source)
+        which = exercise_label(key.group(1)) if key else "the exercise"
+        name = getattr(value, "name", None) or "an answer"
+        shell._showtraceback(etype, value, [
+            f"NameError: `{name}` is not defined yet: {which} is not done. Run its cell above (it stops "
+            f"with NotImplementedError until your code replaces that line), then this check."])
+    else:
+        shell.showtraceback((etype, value, tb), tb_offset=tb_offset)
+
+
+def install_name_hint() -> bool:
+    """Show a self-check run before its exercise as one line instead of a NameError's traceback.
+
+    Installed when this module is imported in IPython (a self-check cell imports it before it names
+    the answers). It takes IPython's custom-exception slot only if that slot is free (or already
+    this handler), so a handler of the user's own stays.
+
+    Returns
+    -------
+    bool
+        True when the handler is in place (False outside IPython or when the slot is taken).
+    """
+    # IPython puts get_ipython in the builtins of the code it runs: no import of IPython here, so the
+    # self-checks stay free of the notebook machinery (and work the same in plain Python)
+    shell = getattr(builtins, "get_ipython", lambda: None)()
+    if shell is None or not hasattr(shell, "set_custom_exc"):
+        return False
+    if tuple(shell.custom_exceptions) == (NameError,) and getattr(shell, "_sma_lab_name_hint", False):
+        return True
+    if shell.custom_exceptions:
+        return False
+    shell.set_custom_exc((NameError,), _name_hint)
+    shell._sma_lab_name_hint = True
+    return True
 
 
 def answers_path() -> Path:
@@ -269,3 +324,6 @@ def ok(label: str) -> None:
         The exercise key (``"04.1"``) or label.
     """
     print(f"{exercise_label(label) if '.' in label else label} passed")
+
+
+install_name_hint()

@@ -174,3 +174,25 @@ def test_no_progress_bar_residue_when_tqdm_is_disabled(monkeypatch, capsys):
     monkeypatch.delenv("TQDM_DISABLE")
     idf.pso(sphere, [-1.0], [1.0], opts, seed=0)
     assert "PSO" in capsys.readouterr().err  # the bar is there when asked for
+
+
+def test_a_self_check_run_before_its_exercise_says_so_in_one_line(tmp_path):
+    """The check cell names an answer the exercise has not defined: one line naming the exercise
+    and the name, not a traceback. Any other NameError keeps IPython's traceback."""
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(c) for c in (
+        '# SELF-CHECK\nfrom sma_lab.selfcheck import check\n\ncheck("02.3", eps_star=eps_star, rtol=0.05)',
+        "undefined_here + 1",
+        "def f():\n    return nope\n",
+        "# SELF-CHECK\nf()",
+    )]
+    ran = _run(nb, tmp_path)
+    (hint,), (plain,), (inner,) = (_errors(ran.cells[i]) for i in (0, 1, 3))
+    assert hint["ename"] == "NameError" and len(hint["traceback"]) == 1
+    assert hint["traceback"][0].startswith("NameError: `eps_star` is not defined yet: Exercise 3 is not done")
+    plain_text = {}
+    for err, name in ((plain, "undefined_here"), (inner, "nope")):
+        text = plain_text[name] = re.sub(r"\x1b\[[0-9;]*m", "", "\n".join(err["traceback"]))
+        assert "Traceback (most recent call last)" in text and f"name '{name}' is not defined" in text
+        assert "is not done" not in text
+    assert "Cell In[3], line 2, in f()" in plain_text["nope"]
