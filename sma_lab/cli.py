@@ -186,6 +186,7 @@ def _cmd_tune(args) -> int:
     from .io import check_output_dir, check_output_file
     from .tuning_protocol import CONTROLLERS, beside, default_out, tune
 
+    _require("pandas")  # the tuning's sweeps make their tables with it
     if args.plant in ("paper", "rig"):
         name, params, inputs, rig_file = args.plant, None, (), None
     else:
@@ -338,6 +339,8 @@ def _cmd_emulate(args) -> int:
 
 
 def _cmd_identify_bench(args) -> int:
+    from pathlib import Path
+
     from ._checks import check_number
     from .plants.bench import BenchError, SerialBench, identify_bench
 
@@ -357,7 +360,9 @@ def _cmd_identify_bench(args) -> int:
             try:
                 rec = identify_bench(bench, A_f=args.A_f, I=args.current, T_amb=args.ambient,
                                      rest_s=args.rest_s, cool_margin=args.cool_margin, t_max=args.t_max)
-            except ValueError as e:  # found on the bench (the ambient it measured): its log is kept
+            except ValueError as e:  # refused before the run, or found on the bench (its ambient)
+                if not Path(out).exists():  # refused before anything was logged
+                    raise
                 raise ValueError(f"{e}; the run's log so far is kept in {out}: give another --out to run "
                                  "again") from None
             stats = bench.stats
@@ -387,6 +392,7 @@ def _cmd_sweep(args) -> int:
         return 0
     if args.grid is None:
         raise UsageError("give GRID.json (or --example for a grid to start from)")
+    _require("pandas")  # the sweep's table
     if args.out is None:
         raise UsageError("--out DIR is required with GRID.json")
     if args.serial and (args.scheduler is not None or args.workers is not None):
@@ -424,7 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="regenerate the paper's tables and figures")
     r.add_argument("--out", required=True, help="output folder (results.json and figures)")
     r.add_argument("--quick", action="store_true", help="small budgets for a smoke run")
-    r.add_argument("--section", action="append", help="run only this section (repeatable)")
+    r.add_argument("--section", action="append",
+                   help="run only this section (repeatable); the other sections of an earlier run in "
+                        "OUT are kept, if it was of the same size (--quick or not)")
     r.add_argument("--compiled", action="store_true",
                    help="the control section's MPCs compiled by cc (the same numbers, less time per solve; "
                         "about a minute of compiling per plant the first time on a machine)")
@@ -474,7 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--force", action="store_true", help="replace an existing --json file")
     c.set_defaults(func=_cmd_compare)
     tu = sub.add_parser("tune", help="tune every controller by the fair protocol and store the result")
-    tu.add_argument("--plant", default="paper", help="paper, rig, or a RIG.json of RigParams fields")
+    tu.add_argument("--plant", default="paper",
+                    help="paper (default), rig, or a RIG.json of RigParams fields")
     tu.add_argument("--out", default=None,
                     help="the JSON (default: sma_lab/data/tuning/<plant>.json for the kit's plants, "
                          "RIG.tuning.json beside a rig file of one's own; --quick: "
@@ -584,6 +593,20 @@ def _os_message(e: OSError) -> str:
 
 
 # the commands that simulate the hysteresis model (and so load the compiled loops)
+# modules of the optional extras (pyproject.toml) a command may need: a missing one is named with its extra
+OPTIONAL_MODULES = {"dask": "cluster", "distributed": "cluster", "pandas": "cluster", "pyarrow": "cluster",
+                    "bokeh": "cluster"}
+
+
+def _require(*modules: str) -> None:
+    """Refuse a command, before any work, whose optional modules are missing (named with their extra)."""
+    import importlib.util
+
+    for m in modules:
+        if importlib.util.find_spec(m) is None:
+            raise ModuleNotFoundError(f"No module named {m!r}", name=m)
+
+
 SIMULATING = frozenset({"reproduce", "compare", "tune", "sweep", "bench", "fit", "identify-bench",
                         "rig-data"})
 
@@ -631,6 +654,13 @@ def main(argv=None) -> int:
     except ValueError as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         print(f"{say}: error: {msg}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as e:
+        extra = OPTIONAL_MODULES.get((e.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"{say}: error: needs {e.name}, of the kit's '{extra}' extra: pip install "
+              f"'sma-lab[{extra}]' (or pip install -e '.[{extra}]' in a clone)", file=sys.stderr)
         return 2
     except OSError as e:  # the file system said no: one line naming the file
         # the kit's own FileExistsError ("X exists; pass --force") carries no filename

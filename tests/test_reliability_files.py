@@ -500,3 +500,24 @@ def test_reproduce_hands_compiled_to_the_sections_that_take_it(tmp_path, monkeyp
     assert seen == {"control": {"compiled": True}, "model": True}
     rp.reproduce(tmp_path, quick=True, sections=["control"])
     assert seen["control"] == {}
+
+
+@pytest.mark.parametrize("argv", [
+    ["tune", "--plant", "rig", "--quick", "--only", "PID"],
+    ["sweep", "grid.json", "--out", "sw", "--serial"],
+])
+def test_a_command_whose_extra_is_missing_names_it_before_any_work(argv, tmp_path, capsys, monkeypatch):
+    """Without pandas (the 'cluster' extra) tune and sweep stop in one line naming the extra,
+    before any run and with nothing written (a traceback came after the first tuning round)."""
+    import importlib.util
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "grid.json").write_text('{"fixed": {}, "vary": {}}')
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "pandas" else real(name, *a))
+    assert main(argv + ["--out", str(tmp_path / "x.json")] if argv[0] == "tune" else argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith(f"sma-lab {argv[0]}: error: needs pandas, of the kit's 'cluster' extra")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["grid.json"]

@@ -298,7 +298,7 @@ def _wait_for_line(proc, text, timeout=120):
 def test_sigint_during_reproduce_control_exits_130_and_keeps_results_json(tmp_path):
     out = tmp_path / "results"
     out.mkdir()
-    old = {"sma_lab_version": "0", "quick": True, "control": {"mpc_failures": 7},
+    old = {"sma_lab_version": "0", "quick": False, "control": {"mpc_failures": 7},
            "timings_s": {"control": 1.0}}
     (out / "results.json").write_text(json.dumps(old, indent=2) + "\n")
     (out / "control_figure12_paper.png").write_bytes(b"an earlier figure")

@@ -53,12 +53,29 @@ def test_report_puts_the_paper_beside_the_kit(tmp_path):
 
 
 def test_a_partial_run_keeps_the_other_sections(tmp_path):
-    (tmp_path / "results.json").write_text(json.dumps({"sma_lab_version": "0", "ekf": {"seeds": 3},
-                                                         "timings_s": {"ekf": 1.0}}))
+    (tmp_path / "results.json").write_text(json.dumps({"sma_lab_version": "0", "quick": True,
+                                                        "ekf": {"seeds": 3}, "timings_s": {"ekf": 1.0}}))
     assert main(["reproduce", "--out", str(tmp_path), "--quick", "--section", "model"]) == 0
     res = json.loads((tmp_path / "results.json").read_text())
     assert res["ekf"] == {"seeds": 3} and "model" in res
     assert set(res["timings_s"]) == {"ekf", "model"}
+
+
+@pytest.mark.parametrize("earlier_quick", [True, False])
+def test_a_partial_run_of_another_size_is_refused(tmp_path, capsys, earlier_quick):
+    """A --section run on a results.json of the other size would mix quick and full sections under
+    one "quick" flag: refused in one line, the file as it was."""
+    text = json.dumps({"sma_lab_version": "0", "quick": earlier_quick, "ekf": {"seeds": 3},
+                       "timings_s": {"ekf": 1.0}})
+    (tmp_path / "results.json").write_text(text)
+    size = [] if earlier_quick else ["--quick"]
+    argv = ["reproduce", "--out", str(tmp_path), "--section", "model", *size]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    was = "a --quick" if earlier_quick else "a full"
+    assert len(err) == 1 and f"is from {was} run" in err[0] and "give another --out" in err[0]
+    assert (tmp_path / "results.json").read_text() == text
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json"]
 
 
 def test_report_says_how_each_fit_was_got_and_what_ended_on_a_bound():

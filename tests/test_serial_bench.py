@@ -576,7 +576,9 @@ def test_identify_bench_reports_a_trip_with_exit_1_and_keeps_the_log(tmp_path, c
     with emulator(T_max=50.0) as server:
         assert main(["identify-bench", "--port", server.url, "--out", str(tmp_path / "u.csv"),
                      "--A-f", "80"]) == 2  # A_f above the cut-off: refused before any current is sent
-        assert "cut-off" in capsys.readouterr().err and not (tmp_path / "u.csv").exists()
+        err = capsys.readouterr().err
+        assert "cut-off" in err and not (tmp_path / "u.csv").exists()
+        assert "kept in" not in err  # nothing was logged, so no log is named
         assert all(c == 0.0 for c, _ in server.connections[-1].hardware.history)
         out = tmp_path / "t.csv"
         assert main(["identify-bench", "--port", server.url, "--out", str(out), "--A-f", "49.9",

@@ -118,8 +118,10 @@ class MPCSettings:
         moves, and the loop recovers by crossing the whole loop: a limit cycle. The term picks
         the input that keeps the temperature still. Where the spring sits in the dead zone is
         also a bet on the next step (a spring left to cool towards its cooling branch answers the
-        next cooling step sooner), so it is a structure the tuning protocol tries per plant
-        (sma_lab.tuning_protocol.MPC_STRUCTURES; docs/control_scores.md, "A hold term").
+        next cooling step sooner). The tuning protocol tried it as structures per plant until
+        the steady-state target (target_weight) answered the same cause; it is a setting and a
+        sweep knob, not among sma_lab.tuning_protocol.MPC_STRUCTURES (docs/control_scores.md,
+        "A hold term").
     target_weight : float
         Weight (same units as R; default 0: none) on the plan's final, held input differing from
         the steady-state target u_s: the held input whose steady stiffness (the model's y_ss from

@@ -109,7 +109,11 @@ def reproduce(out, quick: bool = False, sections=None, log=None, compiled: bool 
     results = {"sma_lab_version": __version__, "quick": bool(quick)}
     timings = {}
     if sections is not None and old is not None:
-        # a partial run updates its own sections and keeps the others of an earlier run
+        # a partial run updates its own sections and keeps the others of an earlier run, of the same size
+        if "quick" in old and bool(old["quick"]) != bool(quick):
+            was, now = ("a --quick", "a full") if old.get("quick") else ("a full", "a --quick")
+            raise ValueError(f"{out / 'results.json'} is from {was} run, and {now} --section run would mix "
+                             f"the two in it: run every section, or give another --out")
         if not isinstance(old.get("timings_s", {}), dict):
             raise ValueError(f"{out / 'results.json'}: timings_s must be a JSON object; move the file away "
                              "or run all sections")
