@@ -284,7 +284,7 @@ def _identify_rig(params: RigParams, seed: int, Ts: float, against: str) -> Iden
 def rig_setup(params: RigParams = DEFAULT_RIG, seed: int = 0) -> Setup:
     """Rig mode: plant = sma_lab.plants.rig.Rig(params, seed); the controllers' model is identified
     from the rig's identification run (identify_rig). The EKF's R_a is the identification
-    residuals' variance (T, y), Q_a the paper's.
+    residuals' variance (T, y), each standard deviation at least 0.1, Q_a the paper's.
 
     Parameters
     ----------
@@ -357,7 +357,7 @@ def mpc_defaults(setup: Setup, settings: MPCSettings | None = None, **changes) -
     settings : MPCSettings, optional
         The MPC's settings (default MPC_SETTINGS).
     **changes
-        Overrides of the other arguments (disturbance, q_d, drive, sensors, q_w_scale, solver).
+        Overrides of the other arguments (disturbance, q_d, drive, sensors, q_w_scale, solver, P0).
 
     Returns
     -------
@@ -389,7 +389,7 @@ def make_ekf_mpc(setup: Setup, settings: MPCSettings | None = None, eps: float |
         The SGPI smoothing of the controller's model, filter and plan [operator units] (default:
         the set-up's model's; a stored tuning may choose another, sma_lab.tuning_protocol.structures_for).
     **changes
-        Overrides (disturbance, q_d, drive, sensors, solver, P0).
+        Overrides (disturbance, q_d, drive, sensors, q_w_scale, solver, P0).
 
     Returns
     -------
@@ -638,6 +638,8 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
         The MPC's settings (override a stored tuning's).
     pid_tuning : PIDTuning, optional
         A PID tuning to use (default: the stored tuning's, else the relay-based one on this plant).
+        Given, it replaces the stored tuning as a whole: the MPC and the feedforward then run
+        with the pipeline's default settings (mpc_settings still applies).
     rti : bool
         Add the real-time-iteration MPC.
     seeds : sequence of int, optional
@@ -650,7 +652,7 @@ def compare(setup: Setup, scenario: Scenario | None = None, band: float = DEFAUL
     oracle : sma_lab.control.oracle.OracleSettings, optional
         Run the Oracle (with these settings) on the first ``oracle_seeds`` seeds.
     oracle_seeds : int
-        Seeds the Oracle runs on (>= 1 when oracle is given).
+        Seeds the Oracle runs on (>= 1 and at most the number of seeds when oracle is given).
     compiled : bool
         The MPCs' functions as compiled machine code (MPCSettings.compiled): the same inputs, less
         time per solve; a problem not yet in the cache is compiled first (~30-60 s each).
@@ -763,8 +765,9 @@ def control_table(metrics: dict) -> dict:
 def oracle_budget(quick: bool) -> tuple:
     """The Oracle's search and number of seeds for a full or a quick run (stated in the JSON).
 
-    Full: 16 pieces, 20 pattern-search iterations from every controller's start state, on the
-    first ORACLE_SEEDS seeds; quick: 6 iterations from the best controller's start state, one seed.
+    Full: 16 pieces asked for (15 on a 40 s level: control.oracle.piece_edges), 20 pattern-search
+    iterations from every controller's start state, on the first ORACLE_SEEDS seeds; quick: 6
+    iterations from the best controller's start state, one seed.
 
     Parameters
     ----------

@@ -256,7 +256,8 @@ def full_information_run(plant_factory, records: dict, settings: FullInfoSetting
     Raises
     ------
     ValueError
-        If the plant is not a PaperPlant or there are no records.
+        If the plant is not a PaperPlant, there are no records, or the records' levels are not
+        all of one length.
     RuntimeError
         If the replay does not reproduce the NLP's stiffness (the noise was not read right).
     """

@@ -6,9 +6,10 @@ model and the classic PI rules (sma_lab.control.fopdt) apply; the stiffness then
 temperature through the alloy's hysteresis, which the lab shows but does not control (notebook
 06 closes the loop on stiffness).
 
-- ``TemperaturePID``: a Controller (reset, step(reading, T_ref) -> (u, info)) acting on
-  reading.T_meas, with the clamping anti-windup of sma_lab.control.pid.PID, or none: then the
-  integrator never learns that the supply saturates (the supply alone clips), the textbook windup;
+- ``TemperaturePID``: a Controller (reset, step(reading, y_ref) -> (u, info), y_ref the
+  temperature reference [degC]) acting on reading.T_meas, with the clamping anti-windup of
+  sma_lab.control.pid.PID, or none: then the integrator never learns that the supply saturates
+  (the supply alone clips), the textbook windup;
 - ``setpoint_profile``: a staircase of temperature set points;
 - ``run_temperature_loop``: the loop on a plant, through the Plant protocol only (the same code
   drives a real bench); records the commanded and delivered input and, on a simulator, the truth.
@@ -44,8 +45,8 @@ class TemperaturePID:
 
     Notes
     -----
-    step(reading, T_ref) -> (u, info): u [A^2] within the limits; info holds "u_cmd", the
-    unclipped command [A^2], and "saturated".
+    step(reading, y_ref) -> (u, info), y_ref the temperature reference [degC]: u [A^2] within the
+    limits; info holds "u_cmd", the unclipped command [A^2], and "saturated".
     """
 
     name = "temperature PID"

@@ -19,7 +19,8 @@ Two solvers share this problem, both with the verb ``solve(x_hat, u_prev, y_ref)
 
 - MPC (here): the full NLP, built once with parameters (x_hat, u_prev, y_ref), solved by IPOPT
   warm-started from the previous solution shifted by one sample (single shooting, SX-expanded);
-  a failed warm solve is retried once cold before the safe fallback.
+  a failed warm solve is retried cold (from the candidate start plans, up to twice) before the
+  safe fallback.
 - RTIMPC (sma_lab.control.rti): a Gauss-Newton real-time iteration: one SQP step per sample, i.e.
   one QP (daqp, shipped with CasADi) on the model linearised along the shifted previous plan.
 
@@ -183,9 +184,9 @@ class MPCSettings:
         allowed; None (default): -+ half the input range (the full range in 0.2 s).
     y_min, y_max : float or None
         Output bounds [N/m], enforced on the predicted y(k+2..k+Np); None (default): a quarter
-        of the identified output range beyond either end (for the paper's model, 80.6-153.3
-        N/m, about 62-171 N/m), a safety net that the tracking never reaches; no bound when the
-        plant's output range is unknown.
+        of the identified output range beyond either end (for the paper's model, whose range
+        pipeline.reference_range gives as 80.6-153.05 N/m, about 62-171 N/m), a safety net that
+        the tracking never reaches; no bound when the plant's output range is unknown.
     soft_output : bool
         Output bounds as soft constraints (default True): one slack sigma >= 0 widens both
         output bounds at an exact-penalty cost slack_weight (sigma + sigma^2). When the hard

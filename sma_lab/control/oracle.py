@@ -52,7 +52,9 @@ class OracleSettings:
     Parameters
     ----------
     pieces : int
-        Pieces of the piecewise-constant input per step (>= 2).
+        Pieces of the piecewise-constant input asked for per step (>= 2); edges that round to the
+        same sample merge, so a step gets fewer (piece_edges: 15 of 16 on a 40 s level at
+        Ts = 0.1 s, 14 on a 10 s one).
     iters : int
         Pattern-search iterations per start state (>= 0).
     first_piece_s : float
@@ -89,7 +91,8 @@ def piece_edges(n: int, pieces: int, first: int = 1) -> np.ndarray:
     n : int
         Samples of the step.
     pieces : int
-        Pieces wanted (fewer when n is small).
+        Pieces wanted (fewer when neighbouring edges round to the same sample: with first = 1,
+        16 give 14 pieces on 100 samples, 15 on 400, 16 on 4000).
     first : int
         Samples of the first piece.
 
@@ -234,6 +237,10 @@ def oracle_run(plant_factory, records: dict, settings: OracleSettings | None = N
 
     Raises
     ------
+    ValueError
+        If records holds no run.
+    RuntimeError
+        If replaying a controller's inputs on a copy of the plant does not reproduce its run.
     AssertionError
         If the Oracle is worse than a controller on a step (it cannot be, by construction).
     """

@@ -42,7 +42,7 @@ def ziegler_nichols(Ku: float, Pu: float, rule: str = "classic", N: float = 10.0
 @dataclass(frozen=True)
 class RelayResult:
     """A relay experiment: ultimate gain Ku, period Pu [s], oscillation amplitude a, the relay's
-    d and h, and the record (t [s], y, u) for plotting."""
+    d and h, the oscillation's periods measured, and the record (t [s], y, u) for plotting."""
 
     Ku: float
     Pu: float
@@ -175,7 +175,12 @@ def loop_margins(model, x_op, gains: PIDGains) -> dict:
 
 
 def linear_step(model, x_op, gains: PIDGains, duration: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
-    """Unit reference step response (t [s], y) of the linearised closed loop (python-control)."""
+    """Unit reference step response (t [s], y) of the linearised closed loop (python-control).
+
+    The loop is pid_tf in series with the plant, so its derivative acts on the error: exact for a
+    PI (Td = 0, what tune_pid tunes); with Td > 0 it has the derivative kick on the step that the
+    controller, whose derivative acts on -y, does not.
+    """
     import control
 
     L = control.series(control.tf2ss(pid_tf(gains, model.thermal.Ts)), linearize(model, x_op))

@@ -13,7 +13,7 @@ Runners over a whole record are in sma_lab.estimation.filtering, consistency mea
 sma_lab.estimation.consistency.
 
 The paper's studies built on this filter (Tables 3-4, Figures 10-11, the NEES/NIS check and the
-`sma-lab reproduce` section "ekf") are in sma_lab.estimation_studies.
+`sma-lab reproduce` section "ekf") are in sma_lab.studies.estimation.
 """
 
 from __future__ import annotations

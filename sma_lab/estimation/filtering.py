@@ -98,7 +98,8 @@ def simulate_truth(model: StateSpaceModel, u, noise: NoiseSpec, seed=0, x0=None)
 @dataclass(frozen=True, eq=False)
 class EKFRun:
     """Filter output over a record: x_hat (N, nx), P (N, nx, nx) posterior covariances,
-    innovations (N, 2), S (N, 2, 2), NEES (N,) and NIS (N,)."""
+    innovations (N, 2), S (N, 2, 2), NEES (N,), NIS (N,) and the estimated stiffness y_hat (N,)
+    [N/m]."""
 
     x_hat: np.ndarray
     P: np.ndarray
