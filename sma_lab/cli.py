@@ -592,7 +592,6 @@ def _os_message(e: OSError) -> str:
     return f"{where}: {reason[0].lower() + reason[1:]}" if where else reason
 
 
-# the commands that simulate the hysteresis model (and so load the compiled loops)
 # modules of the optional extras (pyproject.toml) a command may need: a missing one is named with its extra
 OPTIONAL_MODULES = {"dask": "cluster", "distributed": "cluster", "pandas": "cluster", "pyarrow": "cluster",
                     "bokeh": "cluster"}
@@ -607,6 +606,7 @@ def _require(*modules: str) -> None:
             raise ModuleNotFoundError(f"No module named {m!r}", name=m)
 
 
+# the commands that simulate the hysteresis model (and so load the compiled loops)
 SIMULATING = frozenset({"reproduce", "compare", "tune", "sweep", "bench", "fit", "identify-bench",
                         "rig-data"})
 
