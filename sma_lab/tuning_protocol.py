@@ -555,7 +555,8 @@ def screen(controller: str, candidates: list, fixed: dict, seeds, run_kwargs: di
     controller : str
         The controller.
     candidates : list of dict
-        {"structure", "chosen", ...} each; each gains "screen": {"n" (runs that ended),
+        {"structure", "chosen", ...} each; each gains "screen": {"runs" (runs made), "n" (runs that
+        ended),
         "lc_worst" (the worst seed-level limit cycle [N/m]), "levels_over" (seed-levels over
         LC_LIMIT), "input_tv_levels" (each level's mean input total variation over the runs [A^2]),
         "rmse_mean" [N/m]}, the numbers None if every run failed.
@@ -576,7 +577,7 @@ def screen(controller: str, candidates: list, fixed: dict, seeds, run_kwargs: di
         steps = range(1, len(SCREEN_LEVELS))  # the runs' per-level columns (sweep: closed_loop)
         lc = ok[[f"limit_cycle_pp_step{j}" for j in steps]].to_numpy(float) if len(ok) else None
         tv = ok[[f"input_tv_step{j}" for j in steps]].to_numpy(float) if len(ok) else None
-        t["screen"] = {"n": len(ok),
+        t["screen"] = {"runs": len(pts), "n": len(ok),
                        "lc_worst": None if lc is None else _num(lc.max()),
                        "levels_over": None if lc is None else int(np.sum(lc > LC_LIMIT)),
                        "input_tv_levels": None if tv is None else [_num(v) for v in tv.mean(axis=0)],
@@ -621,6 +622,8 @@ def passes(candidate: dict, tv_ref=None) -> bool:
     h = candidate.get("screen") or {}
     if h.get("lc_worst") is None or h["lc_worst"] > LC_LIMIT:
         return False
+    if h.get("n") is not None and h.get("runs") is not None and h["n"] < h["runs"]:
+        return False  # a failed run may have hunted: the round cannot vouch for it
     if tv_ref is None:
         return True
     tv = h.get("input_tv_levels")

@@ -112,6 +112,9 @@ def test_the_screening_round_keeps_the_best_candidate_that_neither_hunts_nor_cha
     assert tp.pick(tried) == 4  # no round: the lowest score over all seeds, as before
     assert tp.passes(tried[3], (2.0, 2.0)) and not tp.passes(tried[0]) and not tp.passes(tried[4])
     assert not tp.passes({"screen": {"lc_worst": 0.1, "input_tv_levels": [1.0, None]}}, (1.0, 1.0))
+    # one of its two runs failed: the other's numbers cannot vouch for it
+    assert not tp.passes({"screen": {"runs": 2, "n": 1, "lc_worst": 0.1, "input_tv_levels": [1.0, 1.0]}})
+    assert tp.passes({"screen": {"runs": 2, "n": 2, "lc_worst": 0.1, "input_tv_levels": [1.0, 1.0]}})
     every = [{"score_all": 4.1, "score": 4.0, **_screened(2.0)},
              {"score_all": 4.0, "score": 4.1, **_screened(3.0)}]
     assert tp.pick(every, screened=True) == 1  # none passes: the lowest score, the round recorded
