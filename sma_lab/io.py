@@ -12,11 +12,13 @@
 - ``save_preset`` / ``load_preset``: a Preset as JSON.
 - ``atomic_write_text`` / ``atomic_write_bytes`` / ``publish``: every file the kit writes goes
   through them (temporary file + rename, the old file's mode kept, no temporary file left).
-- ``json_text``: strict JSON (no NaN/Infinity) for every JSON file the kit writes; ``read_json``.
+- ``json_text``: strict JSON (no NaN/Infinity); every JSON file the kit writes is strict (through
+  here, or json.dumps with allow_nan=False where a file has a layout of its own); ``read_json``.
 - ``check_output_file`` / ``check_output_dir``: where a command will write, checked before its
   work starts (writable, not the input, not a folder or a file in the way).
 
-Every error is a ValueError naming the file (and the line and the column where there is one).
+Every error is a ValueError naming the file (and the line and the column where there is one), or
+a FileExistsError (an OSError) for a file that would be replaced without ``overwrite``.
 """
 
 from __future__ import annotations
@@ -545,8 +547,9 @@ def _non_finite(obj, where=""):
 def json_text(obj) -> str:
     """Strict JSON text (indent 2, a final newline): NaN and infinity are refused, naming the key.
 
-    Every JSON file the kit writes goes through here: Python's json writes NaN and Infinity by
-    default, which no strict JSON reader accepts.
+    The kit's JSON files are written through here (or with json.dumps(allow_nan=False) where a
+    file keeps a layout of its own): Python's json writes NaN and Infinity by default, which no
+    strict JSON reader accepts.
 
     Parameters
     ----------

@@ -16,13 +16,13 @@ x_k = [T_k, w_k]:
 
 For either, the singular values over time give the numerical rank (singular values above
 rtol times the largest) and the condition number. A rank drop means the outputs over the window
-cannot separate some directions of the state at the window's start. Whether that hurts the
-filter depends on whether those directions survive: ``forgotten`` measures how much of the
-unobservable subspace is still present at the window's end (|Phi(k+N, k) V_null|, ~0 when the
-operators are saturated and the lost directions are wiped out, ~1 when they are elastic and the
-error persists). An empirical Gramian (finite perturbations of the nonlinear model) is the check
-that does not linearise. rank_table puts many input cases side by side, one RankSummary (min,
-median and max rank, median forgotten) per case and measure.
+cannot separate some directions of the state at the window's start. Whether that hurts the filter
+depends on whether those directions survive: ``forgotten`` measures how much of the unobservable
+subspace is still present at the window's last measurement (|Phi(k+N-1, k) V_null| for a window of N
+measurement times: ~0 when the operators are saturated and the lost directions are wiped out, ~1
+when they are elastic and the error persists). An empirical Gramian (finite perturbations of the
+nonlinear model) is the check that does not linearise. rank_table puts many input cases side by
+side, one RankSummary (min, median and max rank, median forgotten) per case and measure.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def retention_rates(F) -> np.ndarray:
 
 # --- observability matrices ------------------------------------------------------------------------
 def operator_observability_matrix(lam, p) -> np.ndarray:
-    """Appendix A's O_w for a window: lam (M-1 or more, n) retention rates lambda_{k..}, p (n,).
+    """Appendix A's O_w for a window: lam (M-1, n) retention rates lambda_{k..}, p (n,).
 
     Returns the (M, n) matrix with rows p * prod_{j<m} lam[j], m = 0..M-1, where M = len(lam)+1
     (pass n-1 rows of lam for the paper's n-step window)."""
@@ -109,8 +109,9 @@ class ObservabilityProfile:
 
     sv: singular values (K, n_states), largest first; rank: numerical rank (K,) with the
     relative tolerance rtol; cond: sigma_max / sigma_min (K,), inf when sigma_min = 0;
-    forgotten: |Phi(k+window, k) V_null|_2 (K,), how much of the unobservable subspace
-    survives the window (0 when rank is full); window: steps per window."""
+    forgotten: |Phi(k+window-1, k) V_null|_2 (K,), how much of the unobservable subspace
+    survives to the window's last measurement (0 when rank is full); window: measurement times
+    per window."""
 
     k: np.ndarray
     sv: np.ndarray

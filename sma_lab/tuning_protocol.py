@@ -29,7 +29,7 @@ What `sma-lab tune` runs and what sma_lab.pipeline and `sma-lab reproduce` read 
   in 4 N/m steps) on ``SCREEN_SEEDS``; the best one whose limit cycle stays within ``LC_LIMIT`` on
   every seed-level and whose input variation over the scan within ``TV_RATIO_LIMIT`` x the PI's is
   kept (all are candidates if none passes).
-- **Search spaces** (``SPACES``, the one place they are defined): each knob an ``Axis``, a
+- **Search spaces** (``spaces``, the one place they are defined): each knob an ``Axis``, a
   geometric grid around a start (the PI's start is the Ziegler-Nichols PI rule, ZN_RULES["pi"],
   on the plant's relay experiment). Coarse grid (the product of the axes), then, while the best
   point lies on the edge of what was tried along an axis (and not on a hard bound), two more
@@ -294,7 +294,7 @@ def spaces(setup, quick: bool = False) -> dict:
     setup : sma_lab.pipeline.Setup
         The plant (the PI's start comes from its relay experiment).
     quick : bool
-        One grid point less on either side (a smoke run).
+        At most one grid point on either side of each knob's start (a smoke run).
 
     Returns
     -------
@@ -432,8 +432,9 @@ def search(controller: str, axes: dict, fixed: dict, seeds, score, run_kwargs: d
     Returns
     -------
     dict
-        {"chosen": {knob: value}, "score", "rmse", "input_tv", "limit_cycle_pp" (the chosen point's
-        means over the seeds [N/m, A^2, N/m]), "points": every point tried,
+        {"chosen": {knob: value}, "score", "score_ci95" (the chosen point's 95 % interval over the
+        seeds), "rmse", "input_tv", "limit_cycle_pp" (the chosen point's means over the seeds [N/m,
+        A^2, N/m]), "points": every point tried,
         "extended": [{"knob", "direction", "values"}], "on_edge": knobs still on an edge,
         "axes": the coarse grids}.
     """

@@ -238,8 +238,10 @@ def _on_bound(obj: Objective, z, box: Bounds, frac: float = 1e-3) -> tuple:
 class HysteresisRegressor:
     """A scikit-learn-like estimator: ``fit(T, y)`` then ``predict(T)``; ``score`` is R^2.
 
-    Keyword arguments as for ``fit``; after fitting, ``result_`` is the FitResult and
-    ``params_`` its HysteresisParams. Predictions start from the virgin state at T[0].
+    Keyword arguments: model, n_ops, eps, bounds, fixed, options, refine_fit and seed, as for
+    ``fit`` (its restarts, extensions, start and max_nfev are not taken); after fitting, ``result_``
+    is the FitResult and ``params_`` its HysteresisParams. Predictions start from the virgin state
+    at T[0].
     """
 
     def __init__(self, model: str = "sgpi", *, n_ops: int = 11, eps: float = 1e-3, bounds=None, fixed=None,
@@ -265,8 +267,9 @@ class HysteresisRegressor:
 
 # --- fitting a user's file (sma-lab fit) ------------------------------------------------------
 TIME_COLUMNS = ("time", "time_s", "t")  # a column with one of these names (any case) must increase
-# A fit's cost grows with the rows (one pass over time per swarm evaluation, about 0.15 s per 1000
-# rows and 40 particles here): 5000 rows is a 1-2 minute fit at the default budget and resolves
+# A fit's cost grows with the rows (one pass over time per swarm iteration of the 40 particles,
+# about 5 ms per 1000 rows with the compiled loops, 20 ms with numpy's): 5000 rows is a fit of about
+# ten seconds at the default budget (9 s compiled, with one extension of the box) and resolves
 # several hysteresis loops in detail. Larger files are decimated to at most this many rows (one
 # row in k, evenly), with a message; the models are rate-independent, so what matters is the
 # loop's shape, not the sampling rate.

@@ -7,13 +7,13 @@ transition by tens of degrees, and most of a box in (a1, a2) puts the transition
 data, where the cost is flat; a box in (a1, Tf) keeps every candidate's transition near the data.
 The fitted parameters are always reported in the paper's coordinates (HysteresisParams).
 
-Scaling degeneracy (docs/paper_notes.md section 2). Multiplying (a0, a3, b0, b3, c) by s and (rho, tau) by
-1/s multiplies every operator state by s and every weight by 1/s: the GPI output is unchanged for
-any input. The SGPI output changes only through eps (smax(s a, s b, eps) = s smax(a, b, eps/s)),
-i.e. by a fraction of a N/m for Table 1 and s in [0.5, 2]. The 11 parameters therefore lie on
-a one-dimensional valley of (nearly) equal cost: a swarm wanders along it and a Gauss-Newton step
-sees a (nearly) singular Jacobian. We remove
-the valley by fixing rho and fitting the other ten. Which value is a choice of units for the
+Scaling degeneracy (docs/paper_notes.md section 2). Multiplying (a0, a3, b0, b3, c) by s and (rho,
+tau) by 1/s multiplies every operator state by s and every weight by 1/s: the GPI output is
+unchanged for any input. The SGPI output changes only through eps (smax(s a, s b, eps) = s smax(a,
+b, eps/s)), i.e. by about 1 N/m at most for Table 1 and s in [0.5, 2] (1.16 at s = 0.5 on a full
+loop). The 11 parameters therefore lie on a one-dimensional valley of (nearly) equal cost: a swarm
+wanders along it and a Gauss-Newton step sees a (nearly) singular Jacobian. We remove the valley by
+fixing rho and fitting the other ten. Which value is a choice of units for the
 operator states, and it matters for the SGPI because eps is measured in those units: by default
 rho = max|y| / n_ops (``normalised_rho``), which puts the states at O(1), so eps = 1e-3 smooths by
 about 0.1 % of the output's scale whatever the data's unit (strain or N/m). Table 1's rho = 10

@@ -82,7 +82,8 @@ class PSOOptions:
 @dataclass
 class PSOResult:
     """x: best position, cost: its cost; history[j]: best cost after iteration j (0 = the initial
-    swarm); n_evals: objective evaluations; stop: 'stall' or 'iters'; wall_s: seconds;
+    swarm); n_evals: objective evaluations; n_iters: iterations run; stop: 'stall' or 'iters';
+    wall_s: seconds;
     pbest, pbest_cost: every particle's best position (P, d) and cost (P,) at the end;
     snapshots: {iteration j: the PSOResult the same call with iters=j would have returned} for
     the iterations asked for (pso's ``snapshots``)."""

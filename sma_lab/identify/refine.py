@@ -79,7 +79,8 @@ def scaled_params(params, s: float) -> HysteresisParams:
 
 @dataclass
 class RefineResult:
-    """x: refined free parameters, cost: MSE there; nfev: residual evaluations; wall_s; status."""
+    """x: refined free parameters, cost: MSE there; nfev: residual evaluations; wall_s [s]; message:
+    the solver's stopping message."""
 
     x: np.ndarray
     cost: float

@@ -3,11 +3,11 @@ numba is installed (the ``fast`` extra).
 
 A swarm's fit simulates the SGPI for every particle at every iteration: thousands of samples,
 each one play step (sma_lab.models.hysteresis.play_step) on a (particles x operators) array.
-In numpy each step is some fifteen array operations on a few hundred numbers, so the time goes
-to numpy's per-call overhead, not to arithmetic; the compiled loop runs the same operations in
-the same order on one number at a time, ten times faster, with the same results to the last
-bit (tests/test_hysteresis.py compares the two). Without numba, GPI.simulate runs its numpy
-loop, which stays the reference.
+In numpy each step is some fifteen array operations on a few hundred numbers, so the time goes to
+numpy's per-call overhead, not to arithmetic; the compiled loop runs the same operations in the
+same order on one number at a time, about 3-4 times faster for a swarm of 40 (some 90 times for a
+single state), with the same results to the last bit (tests/test_hysteresis.py compares the two).
+Without numba, GPI.simulate runs its numpy loop, which stays the reference.
 
 Why the arithmetic is identical: play_step computes smin(lo, w) = (lo + w - sqrt((lo - w)^2 +
 eps^2)) / 2 and smax(hi, m) = (hi + m + sqrt((hi - m)^2 + eps^2)) / 2 elementwise, each a

@@ -179,7 +179,7 @@ class AugmentedModel(StateSpaceModel):
 
     # --- numpy verbs ----------------------------------------------------------------------------
     def f(self, x, u=0.0):
-        """The step x(k+1) = f(x, u) (the input enters nonlinearly with drive='next').
+        """The step x(k+1) = f(x, u) (the input enters nonlinearly with drive='next' or 'sensor').
 
         Parameters
         ----------
@@ -235,7 +235,7 @@ class AugmentedModel(StateSpaceModel):
         x : array_like
             State (nx,).
         u : float
-            Input [A^2] (matters with drive='next').
+            Input [A^2] (matters with drive='next' or 'sensor').
 
         Returns
         -------

@@ -59,7 +59,7 @@ class ContinuousThermal:
         return self.a * T + self.b * u + self.c
 
     def steady_state(self, u):
-        """Equilibrium temperature for a constant input u = I^2 [degC] (dT/dt = 0)."""
+        """Equilibrium temperature [degC] for a constant input u = I^2 [A^2] (dT/dt = 0)."""
         return -(self.b * u + self.c) / self.a
 
     def discretize(self, Ts: float, method: str = "euler") -> DiscreteThermal:

@@ -8,5 +8,6 @@
   plant nudged by a billionth of a degree (how much of one run is the draw), where each spring ends
   the top level, and how the paper's process noise lets a held spring creep (held_input_drift,
   with the SGPI smoothed to follow its mean, models.hysteresis.matched_eps), and which part of the
-  paper-mode noise costs which controller (noise_parts).
+  paper-mode noise costs which controller (noise_parts), what a held level needs (held_level_limit),
+  the hold against the move weight (hold_tradeoff) and the causal frontier (causal_frontier).
 """

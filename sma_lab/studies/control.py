@@ -1,5 +1,8 @@
-"""Control studies: how much of the Table 5 comparison is the noise, and how much of one run is the
-draw of its last digits."""
+"""Control studies: how much of the Table 5 comparison is the noise, how much of one run is the
+draw of its last digits, where each spring ends the top level (top_level_runs), how a held
+spring creeps under the paper's process noise (held_input_drift), which part of that noise costs
+what (noise_parts), what a held level needs (held_level_limit: the full-information input), the
+hold against the move weight (hold_tradeoff) and the causal frontier (causal_frontier)."""
 
 from __future__ import annotations
 
@@ -295,7 +298,7 @@ def held_level_limit(seeds=range(10), scenario: Scenario | None = None, oracle=N
         controllers, "true-state MPC", "full information" and "Oracle" (when run); "seeds";
         "records": {row: sma_lab.loop.LoopRecord} of the first seed (the Oracle's is not a run);
         "full_information_levels": per seed the full-information NLP's levels (status,
-        iterations, sse, sse_start, start_from: sma_lab.control.full_information_run).
+        iterations, sse, sse_start, start_from: sma_lab.control.full_information.full_information_run).
     """
     from tqdm.auto import tqdm
 

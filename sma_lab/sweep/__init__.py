@@ -9,7 +9,8 @@ A **grid** (a JSON object, ``example_grid()``) names a point kind and the knobs 
 
 Every combination of the ``vary`` lists (a Cartesian product) times every seed is one **point**;
 ``"sample": {"n": N, "seed": S, "space": {knob: {"uniform" | "log_uniform": [lo, hi]} |
-{"choice": [...]} | {"int": [lo, hi]}}}`` adds N random draws on top, and ``"parts": [grid, ...]``
+{"choice": [...]} | {"int": [lo, hi]}}}`` adds N random draws, each crossed with every ``vary``
+combination, and ``"parts": [grid, ...]``
 unites several sub-grids that inherit the top level's kind, fixed, seeds (duplicates are run once).
 
 **Kinds and knobs** live in one registry (``KINDS``): a point kind is a function from a point's

@@ -39,7 +39,7 @@ def summarize(table, by, metric: str = "rmse", level: float = 0.95):
     metric : str
         The metric column.
     level : float
-        Confidence level of the interval, in (0, 1).
+        Confidence level of the interval, in [0.5, 1).
 
     Returns
     -------
@@ -65,9 +65,10 @@ def paired_difference(table, by, metric: str = "rmse", a: str = "EKF-MPC", b: st
                       level: float = 0.95):
     """Controller a minus controller b on a metric, paired over common random numbers.
 
-    Each row of a is paired with the row of b that has the same values of every knob that
-    applies to b (plant, noise, scenario, seed: the same noise realisation), so settings of a
-    alone (Np, eps, ...) share one b row. Lower is better for the error metrics, so a negative
+    Each row of a is paired with the rows of b that have the same values of every knob that
+    applies to b except the controllers' own (plant, noise, scenario, seed: the same noise
+    realisation), so settings of a alone (Np, eps, ...) share one b row; a b whose own knobs vary
+    (kp_scale, ...) gives each a row several partners. Lower is better for the error metrics, so a negative
     difference means a is ahead.
 
     Parameters

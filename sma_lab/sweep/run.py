@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .._checks import check_bool, check_int
-from ..io import atomic_write_text
+from ..io import atomic_write_bytes, atomic_write_text
 from .points import (
     _canonical,
     _error_text,
@@ -207,9 +207,11 @@ def _write_table(out: Path, table) -> list[str]:
         import pyarrow  # noqa: F401
     except ImportError:
         return written
-    tmp = out / f".{TABLE_NAME}.parquet.tmp"
-    table.to_parquet(tmp, index=False)
-    os.replace(tmp, out / f"{TABLE_NAME}.parquet")
+    import io
+
+    buf = io.BytesIO()  # the whole table in memory, then one atomic write like every other file
+    table.to_parquet(buf, index=False)
+    atomic_write_bytes(out / f"{TABLE_NAME}.parquet", buf.getvalue(), overwrite=True)
     written.append(f"{TABLE_NAME}.parquet")
     return written
 

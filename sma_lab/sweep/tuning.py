@@ -168,7 +168,8 @@ def knob_table() -> str:
     Returns
     -------
     str
-        One line per knob.
+        A header line per kind, then a line per knob (the rig's RigParams fields folded into
+        one line).
     """
     lines = []
     for kind in KINDS.values():
