@@ -161,6 +161,7 @@ def test_error_reply_raises_with_code_and_text():
     ("YO 1", "unknown reply kind"),
     ("ST 1 0 nan 00", "without a setpoint"),
     ("S 5  3", "reply kind"),
+    ("S 1 0 3 21.25 1234567.000 0.000 00", "bad length"),  # 7 digits: the firmware's parser takes 6
 ])
 def test_malformed_replies_name_the_line(body, match):
     with pytest.raises(MalformedLineError, match=match) as info:

@@ -198,6 +198,9 @@ def test_identification_on_a_rig_with_measured_ambient():
     assert run_.T_amb == pytest.approx(np.mean(rest)) and run_.truth is None
     with pytest.raises(ValueError, match="A_f"):
         IdentificationProtocol(I=1.0, A_f=20.5, T_amb=20.0)
+    for margin in ("1", float("nan")):  # the margin is checked before the ambient check uses it
+        with pytest.raises(ValueError, match="cool_margin"):
+            IdentificationProtocol(I=1.0, A_f=80.0, T_amb=20.0, cool_margin=margin)
     with pytest.raises(ValueError, match="t_max"):
         run_identification(Rig(seed=0), IdentificationProtocol(I=1.0, A_f=80.0, T_amb=20.0, t_max=2.0))
 
@@ -491,8 +494,9 @@ def test_emulator_configuration_and_bad_input():
             EmulatorServer(**kw)
     with pytest.raises(ValueError, match="probability"):
         Faults(drop_reply=1.0)
-    with pytest.raises(ValueError, match="disconnect_after"):
-        Faults(disconnect_after=-1)
+    for n in (-1, 0):  # 0 would close only after the first line was answered: not what it says
+        with pytest.raises(ValueError, match="disconnect_after"):
+            Faults(disconnect_after=n)
     assert parse_listen("127.0.0.1:0") == ("127.0.0.1", 0) and parse_listen("[::1]:5000") == ("::1", 5000)
     with pytest.raises(ValueError, match="HOST:PORT"):
         parse_listen("127.0.0.1")
@@ -540,6 +544,7 @@ def test_emulate_runs_as_a_subprocess_and_identify_bench_drives_it(tmp_path):
     (["emulate", "--listen", "nohost"], "HOST:PORT"),
     (["emulate", "--listen", "127.0.0.1:0", "--Ts", "0.0005"], "whole number of milliseconds"),
     (["emulate", "--listen", "127.0.0.1:0", "--drop", "1.5"], "probability"),
+    (["emulate", "--listen", "127.0.0.1:0", "--disconnect-after", "0"], "--disconnect-after must be >= 1"),
     (["identify-bench", "--port", "socket://127.0.0.1:1", "--out", "X.csv", "--A-f", "80"], "cannot open"),
     (["identify-bench", "--port", "socket://127.0.0.1:1", "--out", "X.txt", "--A-f", "80"], ".csv"),
     (["identify-bench", "--port", "socket://127.0.0.1:99999", "--out", "X.csv", "--A-f", "80"],

@@ -1,7 +1,7 @@
 /*
  * The SMA bench line protocol, version 1 (docs/bench_protocol.md). See protocol.h.
  *
- * sma_lab/plants/protocol.py (BenchProtocol) implements the same state machine in Python; the
+ * sma_lab/plants/protocol_bench.py (BenchProtocol) implements the same state machine in Python; the
  * test suite runs one transcript through both and compares the bytes, so a change here needs the
  * same change there.
  */

@@ -872,7 +872,7 @@ def identify_bench(bench: SerialBench, A_f: float, I: float | None = None, T_amb
     Returns
     -------
     sma_lab.plants.rig.RigRecord
-        The recorded samples (truth None; meta: url, bench, protocol numbers, the log's path).
+        The recorded samples (truth None; meta: source (the URL), bench, protocol numbers, the log's path).
     """
     if not isinstance(bench, SerialBench):
         raise ValueError(f"bench must be a SerialBench, got {type(bench).__name__}")

@@ -68,7 +68,8 @@ class Faults:
     latency_s : float
         Delay before each reply is sent [s], >= 0.
     disconnect_after : int or None
-        Close the connection after this many request lines (>= 0), or never.
+        Close the connection after this many request lines (>= 1: the connection is closed once
+        that line is answered), or never.
     seed : int
         Seed of the fault draws (the same seed, the same faults for the same traffic).
     """
@@ -90,7 +91,7 @@ class Faults:
         object.__setattr__(self, "latency_s", check_number("Faults.latency_s", self.latency_s, nonneg=True))
         if self.disconnect_after is not None:
             object.__setattr__(self, "disconnect_after",
-                               check_int("Faults.disconnect_after", self.disconnect_after, lo=0))
+                               check_int("Faults.disconnect_after", self.disconnect_after, lo=1))
         object.__setattr__(self, "seed", check_seed(self.seed, "Faults.seed"))
 
     @property
@@ -254,6 +255,14 @@ class Connection:
         The emulated bench (its ``current_A`` and ``history`` of set currents).
     protocol : BenchProtocol
         Its state machine (flags, setpoint).
+    requests, replies : int
+        Request lines received and reply lines sent.
+    dropped, garbled : dict
+        Lines lost or bit-flipped by the injected faults, {"request": n, "reply": n}.
+    wall_watchdog_trips : int
+        Watchdog trips by wall-clock time (no request within the watchdog, in real time).
+    closed : str or None
+        Why the connection ended (None while it is open).
     """
 
     peer: str

@@ -55,13 +55,14 @@ class IdentificationProtocol:
     def __post_init__(self):
         object.__setattr__(self, "I", check_number("I", self.I, positive=True))
         object.__setattr__(self, "A_f", check_number("A_f", self.A_f))
+        # cool_margin first: the check against the ambient below uses it
+        object.__setattr__(self, "cool_margin", check_number("cool_margin", self.cool_margin, positive=True))
         if self.T_amb is not None:
             object.__setattr__(self, "T_amb", check_number("T_amb", self.T_amb))
             if not self.T_amb + self.cool_margin < self.A_f:
                 raise ValueError(f"A_f ({self.A_f:g} degC) must lie above T_amb + cool_margin "
                                  f"({self.T_amb:g} + {self.cool_margin:g} degC)")
         object.__setattr__(self, "rest_s", check_number("rest_s", self.rest_s, nonneg=True))
-        object.__setattr__(self, "cool_margin", check_number("cool_margin", self.cool_margin, positive=True))
         object.__setattr__(self, "t_max", check_number("t_max", self.t_max, positive=True))
         object.__setattr__(self, "decimate", check_int("decimate", self.decimate, lo=1))
 
@@ -109,8 +110,10 @@ def run_identification(plant, protocol: IdentificationProtocol, truth: bool = Fa
     Raises
     ------
     ValueError
-        When the run would exceed ``protocol.t_max``. The plant is left as it is: a caller
-        driving a real bench closes it (sma_lab.plants.bench.SerialBench turns the current off).
+        When protocol is not an IdentificationProtocol; when the ambient measured during the rest
+        plus cool_margin is not below A_f; when the run would exceed ``protocol.t_max``. The plant
+        is left as it is: a caller driving a real bench closes it (sma_lab.plants.bench.SerialBench
+        turns the current off).
     """
     if not isinstance(protocol, IdentificationProtocol):
         raise ValueError(f"protocol must be an IdentificationProtocol, got {type(protocol).__name__}")

@@ -12,8 +12,8 @@ Both halves of the protocol live here:
 - **the bench side**: :class:`BenchProtocol`, the bench's state machine over a
   :class:`BenchHardware`, lives in sma_lab.plants.protocol_bench and is re-exported here. It is the
   same machine as the firmware's ``firmware/sma_bench/protocol.c``; an emulator gives it a
-  simulated bench; in lockstep (docs/bench_protocol.md, "Lockstep emulation") the hardware
-  advances its simulation by one period per new sample.
+  simulated bench; in lockstep (docs/bench_protocol.md, section 9, "Real time and lockstep
+  emulation") the hardware advances its simulation by one period per new sample.
 
 Wire units: temperature [degC] with 2 decimals, length [mm] with 3 decimals, current [A] with 3
 decimals, bench time [ms]. The dataclasses use degC, m, A and ms.
@@ -291,7 +291,7 @@ def _wire_value(token: str, decimals: int, what: str, line: str) -> int | None:
     """A fixed-point field of a reply: exactly `decimals` fraction digits, or nan."""
     if token == "nan":
         return None
-    if not re.fullmatch(rf"-?[0-9]{{1,7}}\.[0-9]{{{decimals}}}", token):
+    if not re.fullmatch(rf"-?[0-9]{{1,6}}\.[0-9]{{{decimals}}}", token):  # as protocol.c parses
         raise MalformedLineError(f"bad {what} {token!r}", line)
     return _parse_fixed(token.encode(), decimals)
 
@@ -472,7 +472,8 @@ def parse_request(line: str | bytes) -> Request:
         Missing, malformed or wrong checksum.
     MalformedLineError
         Too long, bad characters or spacing, bad sequence number, unknown command, wrong arguments.
-        (A bare ``OFF`` the bench would obey anyway is a MalformedLineError here: it is no request.)
+        (A bare ``OFF``, which the bench obeys anyway, is no request here: a ChecksumError for the
+        missing checksum, a MalformedLineError when it carries one.)
     """
     raw = line if isinstance(line, bytes) else str(line).encode("latin-1", "replace")
     raw = raw.removesuffix(b"\n").removesuffix(b"\r")
@@ -915,6 +916,8 @@ class ClientCodec:
             The bench refused the request, or could not read it (``seq`` None).
         UnexpectedReplyError
             A reply of the wrong kind; a HELLO means the bench restarted.
+        UnsupportedVersionError
+            An ID reply of another protocol version.
         """
         reply = parse_reply(line, expect_seq=pending.seq)
         if isinstance(reply, Hello):
@@ -960,6 +963,12 @@ def transact(send: Callable[[bytes], object], receive: Callable[[], str | bytes 
         The bench refused the request (its ERR carries our sequence number).
     UnexpectedReplyError
         The bench restarted, or answered with the wrong kind of reply.
+    SequenceError
+        Only replies to other requests came back, 8 x (retries + 1) of them.
+    UnsupportedVersionError
+        The bench speaks another protocol version.
+    ValueError
+        retries is not an integer >= 0.
     """
     if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
         raise ValueError(f"retries must be an integer >= 0, got {retries!r}")

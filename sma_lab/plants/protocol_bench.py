@@ -219,7 +219,8 @@ class BenchProtocol:
     same bytes) is answered from memory and not executed again. The watchdog turns the current off
     and latches WATCHDOG when the current is on and no valid request arrived for more than
     ``watchdog_ms``; a temperature above ``T_max_degC`` turns it off and latches OVER_TEMPERATURE;
-    OFF (in any form, checksum or not) turns it off and latches EMERGENCY_OFF; RST clears them.
+    OFF (in any form, checksum or not) turns it off and latches EMERGENCY_OFF; RST clears them
+    (OVER_TEMPERATURE only once the last valid reading is at or below T_max).
     A thermocouple or current-sensor fault turns the current off and refuses SET while it lasts.
 
     Parameters
@@ -374,8 +375,8 @@ class BenchProtocol:
         ----------
         data : bytes or str
             Received bytes (a str is encoded as Latin-1). One ``\\r`` just before a ``\\n`` is
-            dropped (elsewhere it is a bad character); a line longer than 64 characters is
-            answered with ERR TOOLONG.
+            dropped (elsewhere it makes the line unreadable); a line longer than 64 characters is
+            answered with ERR TOOLONG, unless its first word is OFF (obeyed: OK - OFF).
 
         Returns
         -------
