@@ -407,14 +407,15 @@ def test_bench_answers_garbage_with_framed_lines_and_never_turns_on(chunks):
 def test_a_bit_flipped_request_is_never_executed(line, data):
     hw = Hardware()
     bench = BenchProtocol(BenchConfig(), hw)
+    hw.set_current(0.5)  # the supply on (behind the protocol's back), so that an obeyed OFF shows
     raw = bytearray(line.encode())
     i = data.draw(st.integers(0, len(raw) - 1))
     raw[i] ^= 1 << data.draw(st.integers(0, 7))
     replies = bench.feed(bytes(raw) + b"\n")
-    if line.startswith("OFF"):
-        assert hw.current_A == 0.0  # garbled or not, an OFF is obeyed
+    if P._first_token_is_off(bytes(raw)):
+        assert hw.current_A == 0.0  # still an OFF after the flip: garbled or not, it is obeyed
         return
-    assert hw.calls == [0.0] and hw.reads == 0 and hw.resets == 0
+    assert hw.calls == [0.0, 0.5] and hw.reads == 0 and hw.resets == 0 and hw.current_A == 0.5
     for reply in replies:
         with pytest.raises(ErrorReply) as info:
             parse_reply(reply)

@@ -6,6 +6,7 @@ The grading test runs only each notebook's exercise section (its first code cell
 gets full marks, the untouched student copy zero.
 """
 
+import ast
 import base64
 import json
 import os
@@ -97,7 +98,11 @@ def test_self_checks_compare_with_hidden_values_and_print_a_pass_line(path):
     nb = nbformat.read(path, as_version=4)
     for ex in exercises(nb):
         src = _src(nb.cells[ex.check_cell])
-        assert re.search(r"\bcheck\(", src), f"{path.name} exercise {ex.number}: no selfcheck.check call"
+        # a call of selfcheck's check with the exercise's key (not a comment or a string naming it)
+        calls = [n for n in ast.walk(ast.parse(src)) if isinstance(n, ast.Call)
+                 and getattr(n.func, "id", getattr(n.func, "attr", None)) == "check"
+                 and n.args and isinstance(n.args[0], ast.Constant) and isinstance(n.args[0].value, str)]
+        assert calls, f"{path.name} exercise {ex.number}: no selfcheck.check call"
 
 
 # --- no solution in what students get --------------------------------------------------------

@@ -215,8 +215,16 @@ def test_terminal_weight_needs_the_steady_output():
     assert short.success and term.success
     # a 0.4 s horizon barely sees the heating; the terminal term sees where the held input leads
     assert term.u != pytest.approx(short.u, abs=1e-3)
-    T_ss = (PAPER.thermal.b_c * term.u + PAPER.thermal.c_c) / (1 - PAPER.thermal.a_c)
-    assert 40.0 < T_ss < 110.0
+    # held on the plant (noise-free, 60 s), the terminal term's input ends near the reference, the
+    # short horizon's far below it
+    def held(u):
+        plant = PaperPlant(PAPER, noise=None)
+        plant.reset()
+        for _ in range(600):
+            plant.step(u)
+        return plant.true_state().y
+
+    assert held(term.u) == pytest.approx(120.0, abs=3.0) and held(short.u) < 100.0
 
 
 def test_rig_filter_uses_the_sensors_noise_when_a_disturbance_carries_the_model_error():

@@ -30,6 +30,7 @@ def test_batch_simulator_equals_plant_step_with_the_same_noise(plant):
     n = 120
     # inputs that heat, cool, reverse and leave the supply's range (clipped like step clips)
     U = np.vstack([rng.uniform(-0.2, 1.2, n), np.repeat(rng.uniform(0, 1, 6), 20), np.zeros(n), np.ones(n)])
+    before = copy.deepcopy(plant)  # the plant as the batch finds it (its noise generator too)
     sim = batch_simulator(plant, n)
     Y = sim.simulate(U)
     for i in range(U.shape[0]):
@@ -39,8 +40,9 @@ def test_batch_simulator_equals_plant_step_with_the_same_noise(plant):
             twin.step(float(U[i, k]))
             y.append(twin.true_state().y)
         np.testing.assert_allclose(Y[i], y, rtol=0, atol=1e-12)
-    # the batch leaves the plant as it was
-    assert plant.true_state().y == copy.deepcopy(plant).true_state().y
+    # the batch leaves the plant as it was: the same state, and the same next step (the same noise)
+    np.testing.assert_array_equal(np.asarray(plant.true_state().x), np.asarray(before.true_state().x))
+    assert plant.step(0.5) == before.step(0.5)
 
 
 def test_paper_batch_step_is_the_models_step_for_one_state_and_a_batch():

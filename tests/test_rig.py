@@ -346,8 +346,9 @@ def test_the_input_is_u_equal_to_I_squared():
     a, b = Rig(QUIET.with_(I_max=3.0), Ts=0.1), Rig(QUIET.with_(I_max=3.0), Ts=0.1)
     r = a.step(4.0)  # u = 4 A^2: a current of 2 A
     assert r.current_A == pytest.approx(2.0) and r.u == pytest.approx(4.0)
-    b.step(4.0)
-    assert a.true_state().T == b.true_state().T
+    b.step(1.0)  # half the current, a quarter of the heat: the heating is I^2 R
+    T0 = Rig(QUIET.with_(I_max=3.0), Ts=0.1).true_state().T
+    assert a.true_state().T - T0 == pytest.approx(4.0 * (b.true_state().T - T0), rel=1e-3)
 
 
 def test_thermal_numbers_follow_the_wire_unless_given():

@@ -148,9 +148,10 @@ def test_ekf_and_fit_points():
     t = sweep.run_sweep(grid, serial=True, **QUIET).table
     assert (t["status"] == "ok").all(), t["error"].tolist()
     assert (t["T_estimated"] < t["T_measured"]).all()  # the filter beats the thermocouple
-    f = sweep.run_sweep({"kind": "fit", "fixed": {"n_particles": 8, "iters": 3}, "vary": {"model": ["gpi"]},
+    f = sweep.run_sweep({"kind": "fit", "fixed": {"n_particles": 16, "iters": 10}, "vary": {"model": ["gpi"]},
                          "seeds": 1}, serial=True, **QUIET).table
-    assert f.loc[0, "status"] == "ok" and 0 < f.loc[0, "rmse"] < 50
+    # a fit, if a rough one at this budget: a constant is 27.5 N/m off (the record's spread)
+    assert f.loc[0, "status"] == "ok" and 0 < f.loc[0, "rmse"] < 15
 
 
 def test_table_written_as_csv_and_parquet_with_grid_and_versions(tmp_path):
