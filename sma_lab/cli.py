@@ -1,14 +1,19 @@
-"""The `sma-lab` command: reproduce, compare, tune, fit, sweep, bench, rig-data, student, site, emulate,
-identify-bench.
+"""The `sma-lab` command: reproduce, compare, tune, fit, sweep, bench, rig-data, student, answers, site,
+emulate, identify-bench.
 
-Exit status 0 on success, 2 on bad input with a one-line message naming the problem.
+Exit status 0 on success, 2 on bad input with a one-line message naming the problem, 1 when a
+bench trips or its link fails (identify-bench), 130 on Ctrl-C and 143 on SIGTERM (`emulate`, a
+server, ends with 0 on Ctrl-C, its way to stop).
 
 One error path for every command: a user-caused failure (a file that is missing, unreadable, in
 the wrong encoding or schema, a number out of range, an output that cannot be written) ends with
 ``sma-lab CMD: error: ...`` on one line and status 2; where outputs go is checked before the work
 starts. Ctrl-C ends with status 130 and SIGTERM with 143 (128 + the signal's number), each with one
-line; results are written only at the end, atomically, so an interrupted command leaves every file
-it would have written as it was.
+line. Every file is written atomically (a temporary file, then a rename), so an interrupted
+command leaves no half-written file: the commands that write at the end (reproduce, compare, fit,
+tune's document) leave theirs as they were; those that keep work as it finishes (sweep's points,
+tune's --cache, bench's JSON per benchmark, answers per notebook, site's pages, identify-bench's
+log) keep what was finished and say so.
 """
 
 from __future__ import annotations
@@ -244,7 +249,8 @@ def _cmd_tune(args) -> int:
 
 
 # a fit is "long" (a progress bar on a terminal) from this many sample evaluations (rows x
-# particles x swarm iterations), about 15 s on the reference machine
+# particles x (swarm iterations + 1)), a few seconds with the compiled loops (986 rows, 40
+# particles and 150 iterations, 6e6: 1.3 s of swarm), some 4x that with numpy's
 LONG_FIT_WORK = 5e6
 
 
@@ -430,11 +436,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("reproduce", help="regenerate the paper's tables and figures")
-    r.add_argument("--out", required=True, help="output folder (results.json and figures)")
+    r.add_argument("--out", required=True, help="output folder (results.json, report.html and figures)")
     r.add_argument("--quick", action="store_true", help="small budgets for a smoke run")
     r.add_argument("--section", action="append",
-                   help="run only this section (repeatable); the other sections of an earlier run in "
-                        "OUT are kept, if it was of the same size (--quick or not)")
+                   help="run only this section: model, identification, ekf or control (repeatable); "
+                        "the other sections of an earlier run in OUT are kept; an earlier run of the "
+                        "other size (--quick or not) is refused")
     r.add_argument("--compiled", action="store_true",
                    help="the control section's MPCs compiled by cc (the same numbers, less time per solve; "
                         "about a minute of compiling per plant the first time on a machine)")
@@ -449,13 +456,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     an = sub.add_parser("answers", help="record the exercises' answers (hashed) from the notebooks")
     an.add_argument("--src", default="notebooks", help="instructor notebooks (default: notebooks)")
-    an.add_argument("--out", default=None, help="answer file (default: sma_lab/data/answers.json)")
+    an.add_argument("--out", default=None,
+                    help="answer file (default: $SMA_LAB_ANSWERS if set, else sma_lab/data/answers.json)")
     an.add_argument("--notebook", action="append", help="record only this notebook (repeatable)")
     an.set_defaults(func=_cmd_answers)
 
     si = sub.add_parser("site", help="execute the notebooks and build the static course site")
-    si.add_argument("--src", default="notebooks")
-    si.add_argument("--out", default="site")
+    si.add_argument("--src", default="notebooks", help="the notebooks (default: notebooks)")
+    si.add_argument("--out", default="site", help="the site's folder (default: site)")
     si.add_argument("--notebook", action="append", help="build only this notebook (repeatable)")
     si.set_defaults(func=_cmd_site)
 
@@ -476,7 +484,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--compiled", action="store_true",
                    help="the EKF-MPC's functions compiled by cc (the same numbers, less time per solve; "
                         "about a minute of compiling the first time on a machine)")
-    c.add_argument("--quick", action="store_true", help="10 s per level instead of 40 s")
+    c.add_argument("--quick", action="store_true",
+                   help="10 s per level instead of 40 s, and the Oracle's quick search (one seed)")
     c.add_argument("--tuning", default=None,
                    help="a tuning document of this rig written by `sma-lab tune` (default: RIG.tuning.json "
                         "beside the rig file if there is one, else the one stored in the package for this "
@@ -502,13 +511,15 @@ def build_parser() -> argparse.ArgumentParser:
                          f"amplitude] (default: the protocol's LC_COST, {LC_COST:g})")
     tu.add_argument("--screen", action=argparse.BooleanOptionalAction, default=True,
                     help="the screening round (default on; --no-screen: without it): every candidate "
-                         "(each EKF-MPC structure's chosen point) run on a scan of the range in 4 N/m "
-                         "steps (SCREEN_LEVELS); the best one whose limit cycle stays within LC_LIMIT on "
-                         "every level and whose input variation over the scan within TV_RATIO_LIMIT x "
-                         "the PI's is kept")
+                         "(each controller's chosen point, for the EKF-MPC each structure's) run on a "
+                         "scan of the range in 4 N/m steps (SCREEN_LEVELS); the best one whose limit "
+                         "cycle stays within LC_LIMIT on every level and whose input variation over the "
+                         "scan within TV_RATIO_LIMIT x the PI's is kept (none passing: the best score, "
+                         "said so)")
     tu.add_argument("--force", action="store_true",
-                    help="replace an --out that holds anything but a tuning of this plant and objective "
-                         "(such a tuning is updated: the controllers not re-tuned are kept)")
+                    help="replace an --out that holds anything but a tuning of this plant, objective, "
+                         "run length (--quick) and screen setting (such a tuning is updated: the "
+                         "controllers not re-tuned are kept)")
     tu.add_argument("--cache", default=None,
                     help="folder keeping every tuning run's points (a rerun of the same code computes "
                          "only the missing ones)")
@@ -538,7 +549,8 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--flip-output", action="store_true", help="fit max(y) - y (strain falling on heating)")
     ft.add_argument("--json", required=True, help="where to write the parameters and metrics")
     ft.add_argument("--seed", type=int, default=0, help="swarm seed (default 0)")
-    ft.add_argument("--time", default=None, help="time column that must increase (default: one named time/t)")
+    ft.add_argument("--time", default=None,
+                    help="time column that must increase (default: one named time, time_s or t, any case)")
     ft.add_argument("--particles", type=int, default=40, help="swarm size (default 40)")
     ft.add_argument("--iters", type=int, default=150, help="swarm iterations (default 150)")
     ft.add_argument("--no-refine", action="store_true", help="skip the SGPI's gradient refinement")

@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import copy
 import html
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from .io import atomic_write_text, read_json
+from ._signals import deferred_signals
+from .io import atomic_write_text, publish, read_json
 
 BEGIN, END, CHECK = "# BEGIN SOLUTION", "# END SOLUTION", "# SELF-CHECK"
 STUB_MARK = "# YOUR CODE HERE"
@@ -238,7 +240,8 @@ def record_answers(src_dir, answers, names=None, log=None, timeout: int = 900) -
     """Run the instructor notebooks' exercise sections and record their answers (hashed).
 
     Every ``sma_lab.selfcheck.check`` call writes its exercise's entry into ``answers`` (the
-    entries of a notebook are replaced as a whole).
+    entries of a notebook are replaced as a whole, once its run has gone through: an interrupted
+    or failed notebook leaves the file as it was).
 
     Parameters
     ----------
@@ -290,14 +293,22 @@ def record_answers(src_dir, answers, names=None, log=None, timeout: int = 900) -
         if not uses_selfcheck(nb):
             continue
         prefix = notebook_prefix(path)
-        if answers.exists():  # drop this notebook's old entries, the run writes them anew
-            table = json.loads(answers.read_text(encoding="utf-8"))
-            table = {k: v for k, v in table.items() if k.rsplit(".", 1)[0] != prefix}
-            atomic_write_text(answers, json.dumps(table, indent=1, sort_keys=True, allow_nan=False) + "\n",
+        # the run records into a staged copy without this notebook's old entries; the copy replaces
+        # the answer file only once the notebook has run through, so an interrupted or failed run
+        # leaves the file as it was (the notebooks recorded before it included)
+        table = json.loads(answers.read_text(encoding="utf-8")) if answers.exists() else {}
+        table = {k: v for k, v in table.items() if k.rsplit(".", 1)[0] != prefix}
+        stage = answers.with_name(f".{answers.name}.{os.getpid()}.recording")
+        try:
+            atomic_write_text(stage, json.dumps(table, indent=1, sort_keys=True, allow_nan=False) + "\n",
                               overwrite=True)
-        if log is not None:
-            log(f"recording {path.name} ...")
-        _execute(exercise_section(nb), src_dir, timeout=timeout, env={RECORD_ENV: str(answers)})
+            if log is not None:
+                log(f"recording {path.name} ...")
+            _execute(exercise_section(nb), src_dir, timeout=timeout, env={RECORD_ENV: str(stage)})
+            with deferred_signals():
+                publish(stage, answers)
+        finally:
+            stage.unlink(missing_ok=True)
         done.append(path.name)
     return done
 
@@ -422,9 +433,16 @@ def build_autograder(nb, stem: str, out_zip, requirements: str = OTTER_REQUIREME
             (tests / fname).write_text(text, encoding="utf-8")
         req = Path(tmp) / "requirements.txt"
         req.write_text(requirements, encoding="utf-8")
-        with contextlib.redirect_stdout(io.StringIO()):
-            otter_generate(tests_dir=str(tests), output_path=str(out_zip), no_config=True,
-                           requirements=str(req), no_environment=True)
+        # built beside its place, then moved there in one step, like every file the kit writes
+        part = out_zip.with_name(f".{out_zip.name}.{os.getpid()}.part")
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                otter_generate(tests_dir=str(tests), output_path=str(part), no_config=True,
+                               requirements=str(req), no_environment=True)
+            with deferred_signals():
+                publish(part, out_zip)
+        finally:
+            part.unlink(missing_ok=True)
     return out_zip
 
 

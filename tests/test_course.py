@@ -196,3 +196,44 @@ def test_a_self_check_run_before_its_exercise_says_so_in_one_line(tmp_path):
         assert "Traceback (most recent call last)" in text and f"name '{name}' is not defined" in text
         assert "is not done" not in text
     assert "Cell In[3], line 2, in f()" in plain_text["nope"]
+
+
+def test_answers_interrupted_leave_the_answer_file_as_it_was(tmp_path, monkeypatch):
+    """A notebook's old entries are replaced only once its run has gone through: a Ctrl-C (or a
+    failing cell) during the run leaves the answer file byte for byte, and no staged copy behind.
+    It dropped that notebook's entries before the run."""
+    import json as _json
+
+    from sma_lab import course
+    from sma_lab.selfcheck import RECORD_ENV
+
+    src = tmp_path / "src"
+    src.mkdir()
+    nb = _toy()
+    nb.cells[5].source = '# SELF-CHECK\nfrom sma_lab.selfcheck import check\n\ncheck("09.1", v=sq(3))'
+    nbformat.write(nb, src / "09_toy.ipynb")
+    answers = tmp_path / "answers.json"
+    answers.write_text(_json.dumps({"09.1": {"old": 1}, "02.1": {"kept": 1}}, indent=1) + "\n")
+    before = answers.read_bytes()
+
+    def interrupted(nb, cwd, timeout, env):
+        stage = Path(env[RECORD_ENV])
+        assert stage != answers and "09.1" not in _json.loads(stage.read_text())  # staged, entries dropped
+        stage.write_text(_json.dumps({"02.1": {"kept": 1}, "09.1": {"half": 1}}))
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(course, "_execute", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        course.record_answers(src, answers)
+    assert answers.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["answers.json", "src"]
+
+    def recorded(nb, cwd, timeout, env):
+        stage = Path(env[RECORD_ENV])
+        table = _json.loads(stage.read_text())
+        stage.write_text(_json.dumps({**table, "09.1": {"new": 1}}))
+
+    monkeypatch.setattr(course, "_execute", recorded)
+    assert course.record_answers(src, answers) == ["09_toy.ipynb"]
+    assert _json.loads(answers.read_text()) == {"02.1": {"kept": 1}, "09.1": {"new": 1}}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["answers.json", "src"]

@@ -9,7 +9,7 @@ import numpy as np
 from ..estimation import R_READINGS
 from ..models.statespace import StateSpaceModel
 from ..studies.estimation import figure10_data, init_study, summarize, table3_study, table4_study
-from ..viz import draw_figure10, savefig
+from ..viz import draw_figure10, new_figure, savefig
 
 
 def reproduce_section(out_dir, quick: bool) -> dict:
@@ -40,13 +40,6 @@ def reproduce_section(out_dir, quick: bool) -> dict:
 
 def _figure10(model: StateSpaceModel, path) -> None:
     """Figure 10 (seed 0, R std 0.5) as a PNG at path."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-
-    fig = plt.figure(figsize=(10, 7))
+    fig = new_figure(figsize=(10, 7))  # no pyplot, no backend switch (sma_lab.viz)
     draw_figure10(fig, figure10_data(model, seed=0, r_std=0.5))
     savefig(fig, path)
-    plt.close(fig)

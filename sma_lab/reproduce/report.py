@@ -60,7 +60,7 @@ def _model(res) -> str:
     rows = [("y0 at 20 degC [N/m]", P.MODEL["y0"], m["y0"], REASONS["y0"]),
             ("loop minimum [N/m]", P.MODEL["y_min"], m["y_min"], ""),
             ("loop maximum [N/m]", P.MODEL["y_max"], m["y_max"], REASONS["y_max"]),
-            ("max |SGPI - GPI| [N/m]", "well under 1", m["sgpi_gpi_max_abs_diff"], REASONS["y_max"])]
+            ("max |SGPI - GPI| [N/m]", "-", m["sgpi_gpi_max_abs_diff"], REASONS["y_max"])]
     return _table(("quantity", "paper", "kit", "reason"), rows)
 
 

@@ -4,7 +4,8 @@ draw_* functions that turn a study's data (dicts of arrays, loop records) into a
 A draw function takes a matplotlib Figure and draws on it; it never creates windows, so the same
 function serves a notebook (pyplot's inline figure), a widget panel (an image) and the report
 (``new_figure`` + ``savefig``, without pyplot or a backend switch). Per topic: sma_lab.viz.control
-(Figure 12, Table 5 as text); Figure 10 is here.
+(Figure 12, Table 5 as text), sma_lab.viz.sweep (the sweeps' heat maps and intervals),
+sma_lab.viz.figcheck (the figure rule the notebook tests enforce); Figure 10 is here.
 """
 
 from __future__ import annotations
@@ -140,7 +141,7 @@ def legend_outside(ax, loc: str = "right", **kwargs):
 def draw_figure10(fig, d: dict) -> None:
     """Figure 10 on fig: (a) temperature [degC], (b) stiffness [N/m], measured, true and the
     EKF's estimate, (c) the operator-state error norm, over t [s]. d: a dict as from
-    sma_lab.estimation_studies.figure10_data (keys t, T, T_meas, T_hat, y, y_meas, y_hat, w_err)."""
+    sma_lab.studies.estimation.figure10_data (keys t, T, T_meas, T_hat, y, y_meas, y_hat, w_err)."""
     c = {"truth": "0.15", "measured": "#9aa5b1", "estimate": "#d1495b"}  # this figure's own shades
     ax = fig.subplots(3, 1, sharex=True)
     ax[0].plot(d["t"], d["T_meas"], ".", ms=2, color=c["measured"], label="measured")

@@ -91,7 +91,7 @@ def draw_solve_times(fig, records: dict) -> None:
 def table5_text(metrics: dict, title: str = "") -> str:
     """Table 5 as text: for every controller and step, paper | kit for the four metrics.
 
-    metrics: {controller: steps_summary(...)} (closed_loop.compare()["metrics"])."""
+    metrics: {controller: steps_summary(...)} (pipeline.compare()["metrics"])."""
     from .. import paper as P
 
     cols = P.TABLE5_COLUMNS

@@ -70,8 +70,11 @@ class Panel:
             plt.close(self.fig)
         return Image(data=buf.getvalue(), format="png")
 
-    def show(self, figsize=(9, 4)) -> None:
+    def show(self, figsize=None) -> None:
         """Display the controls, then the figure (in a notebook).
+
+        ``figsize`` (width, height) [inches] replaces the panel's own (``Panel.figsize``, set by
+        each panel's constructor); None keeps it.
 
         The figure is an ordinary image output updated in place through a display handle: it
         works with the plain inline backend, and a static copy of the notebook (nbconvert, the
@@ -80,6 +83,7 @@ class Panel:
         import ipywidgets as w
         from IPython.display import display
 
-        self.figsize = figsize
+        if figsize is not None:
+            self.figsize = figsize
         display(w.HBox(list(self.controls.values())))
         self._handle = display(self.image(), display_id=True)

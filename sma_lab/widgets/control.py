@@ -3,9 +3,9 @@
 ``tracking_data`` is the pure compute function the panel and the tests drive; the figures it
 shows are sma_lab.viz.control's.
 
-Speed: each move of a control re-runs a short staircase (two steps, ``step_s`` = 8 s per level
+Speed: each move of a control re-runs a short staircase (three steps, ``step_s`` = 8 s per level
 by default) with the real-time-iteration solver (one QP per sample, sma_lab.control.rti) beside
-the PI; the plants' set-ups (a rig's identification, ~20 s) and the PI's relay tuning are made
+the PI; the plants' set-ups (a rig's identification, several seconds) and the PI's relay tuning are made
 once per plant and cached, so a move takes well under 1.5 s after the first one of a plant.
 """
 

@@ -2,7 +2,7 @@
 
 Each compute function is pure (parameters -> dict of arrays and numbers) and is what the tests
 drive; the draw functions only plot a dict. Notebook 05's panel drives Figure 10, whose data and
-drawing live below the widgets (sma_lab.estimation_studies.figure10_data,
+drawing live below the widgets (sma_lab.studies.estimation.figure10_data,
 sma_lab.viz.draw_figure10).
 """
 
