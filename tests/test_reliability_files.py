@@ -47,6 +47,17 @@ def _fails(capsys, argv, *words):
     return err
 
 
+@pytest.fixture
+def no_fit(monkeypatch):
+    """For a refusal that must come before the fit: the fit itself fails the test if it starts."""
+    import sma_lab.identify
+
+    def fit(*a, **k):
+        raise AssertionError("the fit started before the input was refused")
+
+    monkeypatch.setattr(sma_lab.identify, "fit", fit)
+
+
 def _fit(path, out, *extra):
     return ["fit", str(path), "--input", "Temperature", "--output", "Strain", "--json", str(out), *SMALL,
             *extra]
@@ -191,7 +202,7 @@ def test_load_table_answers_any_bytes_with_a_table_or_one_value_error_naming_the
 @pytest.mark.parametrize("scale, word", [(1e300, "1e+100"), (1e-300, "1e-100")])
 @pytest.mark.parametrize("model", [["--model", "gpi"], ["--no-refine"], []])
 def test_outputs_near_the_limits_of_double_precision_are_refused_before_the_fit(tmp_path, capsys, scale,
-                                                                             word, model):
+                                                                             word, model, no_fit):
     T, y = _loop()
     f = tmp_path / "f.csv"
     f.write_text(_csv_text(T, y * scale))
@@ -264,7 +275,7 @@ def test_input_and_output_must_be_different_columns(tmp_path, capsys):
     _fails(capsys, ["fit", str(f), "--input", "Strain", "--output", "Strain", "--json", out], "same column")
 
 
-def test_json_under_a_file_exits_2_before_the_fit(tmp_path, capsys):
+def test_json_under_a_file_exits_2_before_the_fit(tmp_path, capsys, no_fit):
     T, y = _loop()
     f = tmp_path / "data.csv"
     f.write_text(_csv_text(T, y))
@@ -285,7 +296,7 @@ def _unwritable_dir(tmp_path):
     pytest.skip("no folder here refuses writes (running as root without a read-only mount)")
 
 
-def test_a_read_only_output_folder_is_reported_before_the_fit(tmp_path, capsys):
+def test_a_read_only_output_folder_is_reported_before_the_fit(tmp_path, capsys, no_fit):
     T, y = _loop()
     f = tmp_path / "data.csv"
     f.write_text(_csv_text(T, y))
