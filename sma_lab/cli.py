@@ -318,6 +318,7 @@ def _cmd_fit(args) -> int:
 
 
 def _cmd_emulate(args) -> int:
+    from ._checks import check_int
     from .plants.emulator import EmulatorServer, Faults, parse_listen
     from .plants.rig import DEFAULT_RIG
 
@@ -325,8 +326,8 @@ def _cmd_emulate(args) -> int:
     params = DEFAULT_RIG if args.rig is None else _load_rig(args.rig)
     drop = args.drop or 0.0
     garble = args.garble or 0.0
-    if args.disconnect_after is not None and args.disconnect_after < 1:
-        raise ValueError(f"--disconnect-after must be >= 1 request line, got {args.disconnect_after}")
+    if args.disconnect_after is not None:  # by the option's name, before Faults checks it as its field
+        check_int("--disconnect-after", args.disconnect_after, lo=1)
     faults = Faults(drop_request=drop, drop_reply=drop, garble_request=garble, garble_reply=garble,
                     latency_s=args.latency or 0.0, disconnect_after=args.disconnect_after,
                     seed=args.fault_seed)

@@ -17,13 +17,11 @@ from __future__ import annotations
 
 import copy
 import html
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from ._signals import deferred_signals
-from .io import atomic_write_text, publish, read_json
+from .io import atomic_write_bytes, atomic_write_text, read_json
 
 BEGIN, END, CHECK = "# BEGIN SOLUTION", "# END SOLUTION", "# SELF-CHECK"
 STUB_MARK = "# YOUR CODE HERE"
@@ -262,6 +260,7 @@ def record_answers(src_dir, answers, names=None, log=None, timeout: int = 900) -
         The notebooks recorded.
     """
     import json
+    import tempfile
 
     import nbformat
 
@@ -296,19 +295,15 @@ def record_answers(src_dir, answers, names=None, log=None, timeout: int = 900) -
         # the run records into a staged copy without this notebook's old entries; the copy replaces
         # the answer file only once the notebook has run through, so an interrupted or failed run
         # leaves the file as it was (the notebooks recorded before it included)
-        table = json.loads(answers.read_text(encoding="utf-8")) if answers.exists() else {}
+        table = read_json(answers, "answers table") if answers.exists() else {}
         table = {k: v for k, v in table.items() if k.rsplit(".", 1)[0] != prefix}
-        stage = answers.with_name(f".{answers.name}.{os.getpid()}.recording")
-        try:
-            atomic_write_text(stage, json.dumps(table, indent=1, sort_keys=True, allow_nan=False) + "\n",
-                              overwrite=True)
+        with tempfile.TemporaryDirectory() as folder:
+            stage = Path(folder) / answers.name
+            atomic_write_text(stage, json.dumps(table, indent=1, sort_keys=True, allow_nan=False) + "\n")
             if log is not None:
                 log(f"recording {path.name} ...")
             _execute(exercise_section(nb), src_dir, timeout=timeout, env={RECORD_ENV: str(stage)})
-            with deferred_signals():
-                publish(stage, answers)
-        finally:
-            stage.unlink(missing_ok=True)
+            atomic_write_bytes(answers, stage.read_bytes(), overwrite=True)
         done.append(path.name)
     return done
 
@@ -376,14 +371,13 @@ def otter_tests(nb, stem: str) -> dict[str, str]:
         {file name: the test file's source}.
     """
     import base64
-    import json
 
     from .io import json_text
     from .selfcheck import answers_path
 
     prefix = notebook_prefix(stem)
     path = answers_path()
-    table = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+    table = read_json(path, "answers table") if path.exists() else {}
     mine = {k: v for k, v in table.items() if k.rsplit(".", 1)[0] == prefix}
     answers = base64.b64encode(json_text(mine).encode("utf-8")).decode("ascii")
     tests = {}
@@ -433,16 +427,11 @@ def build_autograder(nb, stem: str, out_zip, requirements: str = OTTER_REQUIREME
             (tests / fname).write_text(text, encoding="utf-8")
         req = Path(tmp) / "requirements.txt"
         req.write_text(requirements, encoding="utf-8")
-        # built beside its place, then moved there in one step, like every file the kit writes
-        part = out_zip.with_name(f".{out_zip.name}.{os.getpid()}.part")
-        try:
-            with contextlib.redirect_stdout(io.StringIO()):
-                otter_generate(tests_dir=str(tests), output_path=str(part), no_config=True,
-                               requirements=str(req), no_environment=True)
-            with deferred_signals():
-                publish(part, out_zip)
-        finally:
-            part.unlink(missing_ok=True)
+        part = Path(tmp) / out_zip.name  # built aside, then written in one atomic step
+        with contextlib.redirect_stdout(io.StringIO()):
+            otter_generate(tests_dir=str(tests), output_path=str(part), no_config=True,
+                           requirements=str(req), no_environment=True)
+        atomic_write_bytes(out_zip, part.read_bytes(), overwrite=True)
     return out_zip
 
 
